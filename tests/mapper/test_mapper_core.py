@@ -156,3 +156,32 @@ def test_messages_of_another_episode_or_viewpoint_are_rejected():
     core.fuse(requests[0], None)
     with pytest.raises(ContractError, match="not asked"):
         core.fuse(requests[0], None)  # fused twice
+
+
+async def test_fusions_combine_view_sectors_and_list_queries_as_documented():
+    """`sum` adds the list query's reciprocal rank to the map's; `mean` averages every rank a
+    frontier received (its cells' rankings and the list query's), so it stays within [1/8, 1]."""
+    scores = {}
+    for fusion in ("sum", "mean"):
+        core = MapperCore(MapperConfig(list_query_max_frontiers=8, score_fusion=fusion), "robot0", "e1",
+                          target="toilet")
+        for vp, (x, z) in enumerate([(3.0, 2.0), (1.0, 3.2)]):
+            views, detections = _viewpoint(vp, x, z)
+            requests = core.integrate(views, detections)
+            assert len(requests) == 2
+            core.fuse(requests[0], _answer(requests[0]))
+            listed = [c.id for c in requests[1].candidates]
+            core.fuse(requests[1], _answer(requests[1], listed))  # list order: f{first} ranked 1
+        first = core.frontiers.frontiers[0]
+        mapped = core.score_map.aggregate(first.cells, "mean")
+        rankings = core.score_map.rankings_at(first.cells)
+        scores[fusion] = {f.id: f.score for f in core.state().frontiers}
+        if fusion == "sum":
+            assert scores[fusion][first.id] == pytest.approx(mapped + first.list_score)
+        else:
+            assert rankings > 0 and first.list_count >= 1
+            assert scores[fusion][first.id] == pytest.approx(
+                (mapped * rankings + first.list_score) / (rankings + first.list_count))
+            assert all(1 / 8 - 1e-6 <= s <= 1 + 1e-6 for s in scores[fusion].values())
+            assert core.state().score_map.to_numpy().max() <= 1 + 1e-6
+    assert max(scores["sum"].values()) > 1.0  # the plain sum outgrows a single ranking's scale

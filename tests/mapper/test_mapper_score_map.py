@@ -101,3 +101,54 @@ def test_reading_a_ranking_repairs_what_it_can():
     assert ranking_order(request, _response(["nope"])) is None
     assert reciprocal_scores([2, 0, 3, 1], 0.0) == [0.5, 0.25, 1.0, 1 / 3]
     assert reciprocal_scores([2, 0, 3, 1], 60.0) == [1 / 62, 1 / 64, 1 / 61, 1 / 63]
+
+
+def test_mean_fusion_averages_the_rankings_each_cell_received():
+    """Two viewpoints: where both sectors cover a cell it holds the mean of their reciprocal
+    ranks, where one does its score; `sum` holds their sum. Counts stay in `weights`."""
+    first = [6, 7, 0, 1, 2, 3, 4, 5]
+    second = [2, 1, 0, 3, 4, 5, 6, 7]
+    a, b = (0.0, 0.0), (2.0, 0.0)
+    maps = {}
+    for fusion in ("sum", "mean"):
+        score_map = ScoreMap(np.zeros((120, 120), np.float32), fusion=fusion)
+        score_map.add_viewpoint(FRAME, a, HEADINGS, reciprocal_scores(first, 0.0), 45.0, 5.0)
+        score_map.add_viewpoint(FRAME, b, HEADINGS, reciprocal_scores(second, 0.0), 45.0, 5.0)
+        maps[fusion] = score_map
+    both = _cell(*_at(0.0, 1.0))  # a's view 0 (rank 3), b's view 7 (rank 8)
+    one = _cell(*_at(270.0, 4.0))  # a's view 6 (rank 1) only
+    assert maps["sum"].fused()[both] == pytest.approx(1 / 3 + 1 / 8)
+    assert maps["mean"].fused()[both] == pytest.approx((1 / 3 + 1 / 8) / 2)
+    assert maps["mean"].fused()[one] == pytest.approx(1.0)
+    assert maps["mean"].weights[both] == 2 and maps["mean"].weights[one] == 1
+    far = _cell(5.9, -5.9)
+    assert maps["mean"].fused()[far] == 0.0 and maps["mean"].weights[far] == 0  # never ranked: 0, not NaN
+    # A frontier's aggregate reads the fused map; rankings_at says how many rankings it rests on.
+    cells = np.array([both, one])
+    assert maps["mean"].aggregate(cells, "mean") == pytest.approx(((1 / 3 + 1 / 8) / 2 + 1.0) / 2)
+    assert maps["mean"].rankings_at(cells) == pytest.approx(1.5)
+    assert maps["sum"].aggregate(cells, "max") == pytest.approx(1.0)
+
+
+def test_mean_fusion_does_not_grow_with_how_often_a_place_was_seen():
+    """The defect of the plain sum: a place ranked third from ten viewpoints outscores one
+    ranked first once. The mean keeps the first-ranked place ahead."""
+    north, south = _cell(0.0, 2.5), _cell(0.0, -2.5)
+    often = reciprocal_scores([1, 2, 4, 3, 5, 6, 7, 0], 0.0)  # from (0, 5.5): view 4 (south) third
+    once = reciprocal_scores([0, 1, 2, 3, 4, 5, 6, 7], 0.0)   # from (0, -5.5): view 0 (north) first
+    for fusion, north_wins in (("sum", True), ("mean", False)):
+        score_map = ScoreMap(np.zeros((120, 120), np.float32), fusion=fusion)
+        for _ in range(10):
+            score_map.add_viewpoint(FRAME, (0.0, 5.5), HEADINGS, often, 45.0, 5.0)
+        score_map.add_viewpoint(FRAME, (0.0, -5.5), HEADINGS, once, 45.0, 5.0)
+        values = score_map.fused()
+        assert values[north] == pytest.approx(10 / 3 if fusion == "sum" else 1 / 3)
+        assert values[south] == pytest.approx(1.0)
+        assert (values[north] > values[south]) == north_wins, fusion
+
+
+def test_decay_applies_to_sums_and_counts_alike():
+    score_map = ScoreMap(np.array([[1.0, 2.0]], np.float32), np.array([[1.0, 4.0]], np.float32), fusion="mean")
+    score_map.decay(0.5)
+    assert score_map.values.tolist() == [[0.5, 1.0]] and score_map.weights.tolist() == [[0.5, 2.0]]
+    assert score_map.fused().tolist() == [[1.0, 0.5]]  # the mean is unchanged by decay alone

@@ -61,8 +61,17 @@ async def test_no_frontier_and_no_target_ends_the_episode() -> None:
     grid = room()
     sim = FakeSim(grid, RobotPose(x=2.0, z=2.0))
     mapper = FakeMapper(sim, lambda vp, pose, _: map_state(grid, pose, viewpoint=vp))
-    result = await run_episode(command("random"), sim, mapper, CONFIG)
+    result = await run_episode(command("random"), sim, mapper, NavigatorConfig(lookout_spacing_m=None))
     assert result.stop_reason == "no_frontier" and result.viewpoints == 1 and not result.target_seen
+
+
+async def test_without_frontiers_it_looks_again_elsewhere_until_every_place_was_looked_from() -> None:
+    grid = room()
+    sim = FakeSim(grid, RobotPose(x=2.0, z=2.0))
+    mapper = FakeMapper(sim, lambda vp, pose, _: map_state(grid, pose, viewpoint=vp))
+    result = await run_episode(command("random"), sim, mapper, CONFIG)
+    assert result.stop_reason == "no_frontier" and 2 < result.viewpoints < 40
+    assert result.path_length_m > 2 * CONFIG.lookout_spacing_m
 
 
 async def test_unreachable_frontiers_are_reported_to_the_mapper() -> None:
@@ -72,11 +81,12 @@ async def test_unreachable_frontiers_are_reported_to_the_mapper() -> None:
     frontiers = [frontier(4, (20, 32), score=1.0), frontier(9, (5, 5))]
     mapper = FakeMapper(sim, lambda vp, pose, unreachable: map_state(
         grid, pose, viewpoint=vp, frontiers=[f for f in frontiers if f.id not in unreachable]))
-    result = await run_episode(command("lgr-fused", max_viewpoints=3), sim, mapper, CONFIG)
+    no_lookouts = NavigatorConfig(lookout_spacing_m=None)
+    result = await run_episode(command("lgr-fused", max_viewpoints=3), sim, mapper, no_lookouts)
     assert mapper.feedbacks[0].target == "toilet" and mapper.feedbacks[0].unreachable == []
     assert mapper.feedbacks[1].unreachable == [4] and mapper.feedbacks[1].target is None
     # It drove to the reachable frontier instead, then had nothing left.
-    assert math.dist((sim.pose.x, sim.pose.z), (0.55, 0.55)) <= CONFIG.goal_tolerance_m
+    assert math.dist((sim.pose.x, sim.pose.z), (0.55, 0.55)) <= no_lookouts.goal_tolerance_m
     assert result.stop_reason == "no_frontier"
 
 

@@ -58,7 +58,22 @@ def test_no_progress_over_the_window_abandons_the_subgoal() -> None:
     assert chosen(nav, [a], 1) == 1
     nav.drove(1.0)  # 2.5 m driven, still as far as ever
     decision = nav.decide(map_state(room(), POSE, viewpoint=2, frontiers=[a]), POSE)
-    assert decision.unreachable == [1] and decision.stop == "no_frontier"
+    assert decision.unreachable == [1] and decision.subgoal.kind == "lookout"  # no frontier left
+
+
+def test_without_frontiers_it_looks_again_from_the_nearest_place_away_from_its_viewpoints() -> None:
+    nav = navigator("random", lookout_spacing_m=1.5)
+    first = nav.decide(map_state(room(), POSE), POSE)
+    assert first.stop is None and first.subgoal.kind == "lookout" and first.subgoal.frontier_id is None
+    goal = first.subgoal.goal_xz
+    assert 1.5 <= math.dist(goal, (2.0, 2.0)) <= 1.5 + 2 * RES  # the nearest such place
+    there = RobotPose(x=goal[0], z=goal[1])
+    second = nav.decide(map_state(room(), there, viewpoint=1), there)
+    for looked in ((2.0, 2.0), goal):
+        assert math.dist(second.subgoal.goal_xz, looked) >= 1.5
+    # Off, or when every reachable place is that close to a viewpoint: the episode stops.
+    assert navigator("random", lookout_spacing_m=None).decide(map_state(room(), POSE), POSE).stop == "no_frontier"
+    assert navigator("random", lookout_spacing_m=5.0).decide(map_state(room(), POSE), POSE).stop == "no_frontier"
 
 
 def test_target_goal_is_the_nearest_cell_within_the_success_distance() -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from lgr_common.messages import RankRequest
@@ -12,6 +13,7 @@ from lgr_common.metrics import Counters
 from lgr_common.store import MemoryStore
 
 from lgr_ranker import Ranker, RankerSettings
+from lgr_ranker.backends.embedding import EmbeddingBackend
 from lgr_ranker.cache import RankCache
 from lgr_ranker.query import normalise
 
@@ -52,12 +54,40 @@ async def test_two_steps_classify_then_rank(embedding_backend) -> None:
     assert response.rooms == {"v0": "bedroom", "v1": "kitchen", "v2": "bathroom", "v3": "wall", "v4": "living room",
                               "v5": "laundry room", "v6": "home office", "v7": "reception room"}
     assert response.ranking[0] == "v2"
-    assert response.ranking[-1] == "v3"  # a bare wall is the worst place to look for a toilet
+    # v3 saw nothing: classified `wall` (step 1), but that is no evidence of a wall, so it ranks
+    # as an unknown room, after the bathroom and before every view that shows another room.
+    assert response.ranking[1] == "v3"
     assert sorted(response.ranking) == sorted(v["id"] for v in VIEWS)
     assert response.parse.status == "ok"
     assert response.llm_calls == 9  # 8 classifications + 1 ranking, as the paper's flow
     assert response.scores == {cid: 1 / r for r, cid in enumerate(response.ranking, start=1)}
     assert response.backend == "embedding:all-MiniLM-L6-v2"
+
+
+async def test_an_empty_view_ranks_as_an_unknown_room(embedding_backend) -> None:
+    """No detection = unknown room, scored by the soft maximum of the target's room affinities:
+    above views that show other rooms, below one that shows the target's room; a view whose
+    objects put it on `wall` (blocked) still ranks last."""
+    views = [{"id": "bed", "objects": ["bed", "pillow"]}, {"id": "empty", "objects": []},
+             {"id": "kitchen", "objects": ["refrigerator", "stove"]},
+             {"id": "bath", "objects": ["sink", "towel", "bathtub"]}]
+    ranker = ranker_for(embedding_backend)
+    toilet = await ranker.rank(RankRequest.model_validate({"target": "toilet", "candidates": views}))
+    assert toilet.ranking[:2] == ["bath", "empty"] and toilet.rooms["empty"] == "wall"
+    bed = await ranker.rank(RankRequest.model_validate({"target": "bed", "candidates": views}))
+    assert bed.ranking[:2] == ["bed", "empty"]
+    blocked = views + [{"id": "blank", "objects": ["blank wall"]}]
+    ranked = await ranker.rank(RankRequest.model_validate({"target": "toilet", "candidates": blocked}))
+    assert ranked.rooms["blank"] == "wall" and ranked.ranking[-1] == "blank"
+    # The room term of an empty view lies between the mean and the maximum of the affinities,
+    # and tends to the maximum as the temperature falls.
+    target_room = np.array([0.7, 0.3, 0.35])
+    rooms = ("bathroom", "bedroom", "kitchen")
+    soft = embedding_backend.unknown_room_affinity(target_room, rooms)
+    assert target_room.mean() < soft < target_room.max()
+    cold = EmbeddingBackend(embedding_backend._load, embedding_backend.texts, room_temperature=0.001)
+    assert cold.unknown_room_affinity(target_room, rooms) == pytest.approx(0.7, abs=0.01)
+    assert cold.fingerprint != embedding_backend.fingerprint  # the cache key changes with it
 
 
 async def test_the_target_in_view_ranks_first(embedding_backend) -> None:

@@ -13,6 +13,8 @@ from lgr_common.messages import PAPER_ROOM_CATEGORIES
 
 Aggregation = Literal["max", "mean", "sum"]
 AGGREGATIONS: tuple[str, ...] = ("max", "mean", "sum")
+Fusion = Literal["sum", "mean"]
+FUSIONS: tuple[str, ...] = ("sum", "mean")
 
 
 @dataclass(frozen=True)
@@ -62,6 +64,12 @@ class MapperConfig:
     sector_deg: float = 45.0
     score_range_m: float = 5.0
     score_aggregation: Aggregation = "mean"
+    score_fusion: Fusion = "mean"
+    """How a cell's rankings over viewpoints combine: `sum` (the paper's plain addition) or
+    `mean` (the sum divided by the number of rankings the cell received). A sum grows with how
+    often a place was looked at, not with how promising it is: frontiers the robot saw from many
+    viewpoints outscore a new one ranked first once, and the scores outgrow w(d). The mean keeps
+    every score in [1/(k+N), 1/(k+1)], whatever the history (README: what was wrong)."""
     score_decay: float = 1.0
     """Before each viewpoint's ranking is added, older scores are multiplied by this (1 = the
     paper's plain sum)."""
@@ -90,6 +98,8 @@ class MapperConfig:
                 and self.logodds_miss < 0):
             raise ValueError("need logodds_min < free_threshold < 0 < occupied_threshold <= logodds_max "
                              "and logodds_miss < 0")
+        if self.score_fusion not in FUSIONS:
+            raise ValueError(f"score_fusion must be one of {FUSIONS}, got {self.score_fusion!r}")
         if self.score_aggregation not in AGGREGATIONS:
             raise ValueError(f"score_aggregation must be one of {AGGREGATIONS}, got {self.score_aggregation!r}")
         if not 0 < self.score_decay <= 1:

@@ -39,7 +39,7 @@ from lgr_common.messages import (
 )
 
 from lgr_mapper.config import MapperConfig
-from lgr_mapper.frontier_list import FrontierList, ListUpdate, wants_list_query
+from lgr_mapper.frontier_list import FrontierList, ListUpdate, TrackedFrontier, wants_list_query
 from lgr_mapper.frontiers import extract_frontiers
 from lgr_mapper.grid import regrid
 from lgr_mapper.objects import ObjectMemory
@@ -75,7 +75,7 @@ class MapperCore:
         self.target = target
         """The episode's target; without one no ranking is asked (the map is still built)."""
         self.occupancy = OccupancyGrid(config)
-        self.score_map = ScoreMap()
+        self.score_map = ScoreMap(fusion=config.score_fusion)
         self.frontiers = FrontierList(config)
         self.objects = ObjectMemory(config.object_merge_m, config.min_detection_score)
         self.pose = RobotPose(x=0.0, z=0.0)
@@ -246,6 +246,18 @@ class MapperCore:
         return self.state()
 
     # -- output ------------------------------------------------------------------------------------
+    def frontier_score(self, frontier: TrackedFrontier) -> float:
+        """The fused score of a frontier: the score map aggregated over its cells, with what the
+        list queries gave its id. `sum` adds them (the paper); `mean` averages every reciprocal
+        rank the frontier received, from view sectors (the cells' mean count of rankings) and
+        list queries alike."""
+        mapped = self.score_map.aggregate(frontier.cells, self.config.score_aggregation)
+        if self.config.score_fusion == "sum":
+            return mapped + frontier.list_score
+        rankings = self.score_map.rankings_at(frontier.cells)
+        total = rankings + frontier.list_count
+        return (mapped * rankings + frontier.list_score) / total if total > 0 else 0.0
+
     def state(self) -> MapState:
         """The map as published on `lgr/{r}/map` (cached until the next change)."""
         if self._state is not None:
@@ -254,7 +266,7 @@ class MapperCore:
         frontiers = []
         if frame is not None:
             for f in self.frontiers:
-                score = self.score_map.aggregate(f.cells, self.config.score_aggregation) + f.list_score
+                score = self.frontier_score(f)
                 frontiers.append(Frontier(
                     id=f.id, cells=EncodedArray.from_numpy(f.cells.astype(np.int32)), size=len(f.cells),
                     representative=f.representative, representative_xz=frame.to_world(*f.representative),
@@ -264,7 +276,7 @@ class MapperCore:
         self._state = MapState(
             robot_id=self.robot_id, episode_id=self.episode_id, viewpoint=self.last_viewpoint or 0, pose=self.pose,
             grid_info=info, grid=EncodedArray.from_numpy(self.occupancy.states()),
-            score_map=EncodedArray.from_numpy(self.score_map.values), frontiers=frontiers,
+            score_map=EncodedArray.from_numpy(self.score_map.fused()), frontiers=frontiers,
             objects=self.objects.instances(), ranking=self.ranking, unreachable=list(self.frontiers.unreachable),
             ranker_calls=self.ranker_calls, ranker_failures=self.ranker_failures,
         )
@@ -282,6 +294,7 @@ class MapperCore:
             return
         frame: GridFrame = self.occupancy.frame  # type: ignore[assignment]
         self.score_map.values = regrid(self.score_map.values, offset, (frame.rows, frame.cols), 0.0)
+        self.score_map.weights = regrid(self.score_map.weights, offset, (frame.rows, frame.cols), 0.0)
         self.frontiers.shift(offset)
 
 

@@ -39,6 +39,8 @@ class TrackedFrontier:
     """Sum of the reciprocal-rank scores the frontier-list queries gave this id."""
     entered: int
     """Viewpoints integrated when the frontier entered the list (age = viewpoints - entered)."""
+    list_count: float = 0.0
+    """How many list queries ranked this id (decayed like `list_score`), for the mean fusion."""
 
 
 @dataclass(frozen=True)
@@ -195,12 +197,13 @@ class FrontierList:
         self.suppressed.append(Suppressed(frontier.id, *frontier.centroid_xz, reason))
 
     def add_list_score(self, frontier_id: int, score: float) -> None:
-        self.frontiers = [replace(f, list_score=f.list_score + score) if f.id == frontier_id else f
-                          for f in self.frontiers]
+        self.frontiers = [replace(f, list_score=f.list_score + score, list_count=f.list_count + 1.0)
+                          if f.id == frontier_id else f for f in self.frontiers]
 
     def decay(self, factor: float) -> None:
         if factor != 1.0:
-            self.frontiers = [replace(f, list_score=f.list_score * factor) for f in self.frontiers]
+            self.frontiers = [replace(f, list_score=f.list_score * factor, list_count=f.list_count * factor)
+                              for f in self.frontiers]
 
     def shift(self, offset: tuple[int, int]) -> None:
         """The grid grew: move the cells by the old grid's offset in the new one."""

@@ -2,9 +2,11 @@
 
 For one viewpoint, the ranker orders its views best first; view at rank r scores
 `reciprocal_rank(r, k) = 1 / (k + r)`, and that score is added to every cell of the view's
-sector (`sector_deg` wide, centred on its heading, within `range_m` of the viewpoint). The map
-is the sum over viewpoints (optionally decayed: older sums are multiplied by `decay` before a
-new viewpoint is added). A frontier's score aggregates the map over its cells.
+sector (`sector_deg` wide, centred on its heading, within `range_m` of the viewpoint). Beside
+the sum, each cell counts the rankings it received (`weights`). The fused map is the sum
+(`fusion="sum"`, the paper) or the sum over the count (`"mean"`), optionally decayed: older
+sums and counts are multiplied by `decay` before a new viewpoint is added, so the mean is then
+an exponentially weighted one. A frontier's score aggregates the fused map over its cells.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 from lgr_common.geometry import GridFrame
 from lgr_common.messages import RankRequest, RankResponse, reciprocal_rank
 
-from lgr_mapper.config import Aggregation
+from lgr_mapper.config import Aggregation, Fusion
 
 
 def ranking_order(request: RankRequest, response: RankResponse) -> list[int] | None:
@@ -49,19 +51,25 @@ def reciprocal_scores(order: list[int], k: float) -> list[float]:
 
 
 class ScoreMap:
-    """A float32 layer aligned with the occupancy grid."""
+    """Two float32 layers aligned with the occupancy grid: the sum of the reciprocal ranks each
+    cell received (`values`) and how many rankings that was (`weights`)."""
 
-    def __init__(self, values: np.ndarray | None = None) -> None:
+    def __init__(self, values: np.ndarray | None = None, weights: np.ndarray | None = None,
+                 fusion: Fusion = "sum") -> None:
         self.values = values if values is not None else np.zeros((0, 0), dtype=np.float32)
+        self.weights = weights if weights is not None else np.zeros_like(self.values)
+        self.fusion = fusion
 
     def decay(self, factor: float) -> None:
         if factor != 1.0:
             self.values *= np.float32(factor)
+            self.weights *= np.float32(factor)
 
     def add_viewpoint(self, frame: GridFrame, position: tuple[float, float], headings_deg: list[float],
                       scores: list[float], sector_deg: float, range_m: float) -> None:
-        """Add each view's score to the cells of its sector. Sectors are half-open, so with 8
-        views of 45° every cell in range gets exactly one view's score."""
+        """Add each view's score to the cells of its sector (and count one ranking there).
+        Sectors are half-open, so with 8 views of 45° every cell in range gets exactly one
+        view's score."""
         x, z = position
         # Cell centres within range_m: the slack of one cell diagonal keeps the far edge of what
         # the viewpoint freed (where its frontiers lie) inside its sectors.
@@ -77,20 +85,42 @@ class ScoreMap:
         in_range = np.hypot(dx, dz) <= reach
         bearing = np.degrees(np.arctan2(dx, dz))
         window = self.values[row0:row1, col0:col1]
+        counts = self.weights[row0:row1, col0:col1]
         half = sector_deg / 2.0
         for heading, score in zip(headings_deg, scores):
-            if score == 0.0:
-                continue
             offset = (bearing - heading + 180.0) % 360.0 - 180.0
-            window[in_range & (offset >= -half) & (offset < half)] += np.float32(score)
+            sector = in_range & (offset >= -half) & (offset < half)
+            window[sector] += np.float32(score)
+            counts[sector] += np.float32(1.0)
+
+    def fused(self) -> np.ndarray:
+        """The fused map (float32): the sum, or the mean where a cell was ranked (0 elsewhere)."""
+        if self.fusion == "sum":
+            return self.values
+        out = np.zeros_like(self.values)
+        np.divide(self.values, self.weights, out=out, where=self.weights > 0)
+        return out
+
+    def _fused_at(self, cells: np.ndarray) -> np.ndarray:
+        values = self.values[cells[:, 0], cells[:, 1]].astype(np.float64)
+        if self.fusion == "sum":
+            return values
+        weights = self.weights[cells[:, 0], cells[:, 1]].astype(np.float64)
+        return np.divide(values, weights, out=np.zeros_like(values), where=weights > 0)
 
     def aggregate(self, cells: np.ndarray, how: Aggregation) -> float:
-        """A frontier's score from its (N, 2) cells: max, mean or sum of the map over them."""
+        """A frontier's score from its (N, 2) cells: max, mean or sum of the fused map over them."""
         if len(cells) == 0:
             return 0.0
-        values = self.values[cells[:, 0], cells[:, 1]].astype(np.float64)
+        values = self._fused_at(cells)
         if how == "max":
             return float(values.max())
         if how == "sum":
             return float(values.sum())
         return float(values.mean())
+
+    def rankings_at(self, cells: np.ndarray) -> float:
+        """The mean number of rankings the (N, 2) cells received (0 for none)."""
+        if len(cells) == 0:
+            return 0.0
+        return float(self.weights[cells[:, 0], cells[:, 1]].astype(np.float64).mean())

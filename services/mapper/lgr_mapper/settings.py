@@ -15,7 +15,7 @@ from pydantic_settings import NoDecode
 
 from lgr_common.settings import LOCAL_RANKER_PORT, LgrSettings
 
-from lgr_mapper.config import Aggregation, MapperConfig
+from lgr_mapper.config import Aggregation, Fusion, MapperConfig
 
 _D = MapperConfig()
 
@@ -56,6 +56,7 @@ class MapperSettings(LgrSettings):
     mapper_sector_deg: float = _D.sector_deg
     mapper_score_range_m: float = _D.score_range_m
     mapper_score_aggregation: Aggregation = _D.score_aggregation
+    mapper_score_fusion: Fusion = _D.score_fusion
     mapper_score_decay: float = _D.score_decay
     mapper_room_categories: Annotated[list[str], NoDecode] = Field(default_factory=lambda: list(_D.room_categories))
     mapper_prompt_style: Literal["paper", "compact"] | None = _D.prompt_style

@@ -29,6 +29,7 @@ class FrontierRecord(Model):
     representative: tuple[int, int]
     list_score: float
     entered: int
+    list_count: float = 0.0
 
 
 class SuppressedRecord(Model):
@@ -50,6 +51,8 @@ class CoreSnapshot(Message):
     logodds: EncodedArray
     contact: EncodedArray
     score_map: EncodedArray
+    score_weights: EncodedArray | None = None
+    """The score map's ranking counts (absent in snapshots of older versions: zeros)."""
     frontiers: list[FrontierRecord]
     next_frontier_id: int
     suppressed: list[SuppressedRecord]
@@ -69,8 +72,10 @@ def dump(core: MapperCore) -> bytes:
         logodds=EncodedArray.from_numpy(core.occupancy.logodds),
         contact=EncodedArray.from_numpy(core.occupancy.contact.astype(np.uint8)),
         score_map=EncodedArray.from_numpy(core.score_map.values),
+        score_weights=EncodedArray.from_numpy(core.score_map.weights),
         frontiers=[FrontierRecord(id=f.id, cells=EncodedArray.from_numpy(f.cells), centroid_xz=f.centroid_xz,
-                                  representative=f.representative, list_score=f.list_score, entered=f.entered)
+                                  representative=f.representative, list_score=f.list_score, entered=f.entered,
+                                  list_count=f.list_count)
                    for f in core.frontiers],
         next_frontier_id=core.frontiers.next_id,
         suppressed=[SuppressedRecord(frontier_id=s.frontier_id, x=s.x, z=s.z, reason=s.reason)
@@ -88,10 +93,13 @@ def load(data: bytes) -> MapperCore:
     core = MapperCore(config, s.robot_id, s.episode_id, target=s.target)
     frame = GridFrame.from_info(s.grid_info) if s.grid_info is not None else None
     core.occupancy = OccupancyGrid(config, frame, s.logodds.to_numpy().copy(), s.contact.to_numpy().astype(bool))
-    core.score_map = ScoreMap(s.score_map.to_numpy().copy())
+    values = s.score_map.to_numpy().copy()
+    weights = s.score_weights.to_numpy().copy() if s.score_weights is not None else np.zeros_like(values)
+    core.score_map = ScoreMap(values, weights, fusion=config.score_fusion)
     core.frontiers = FrontierList(
         config,
-        [TrackedFrontier(f.id, f.cells.to_numpy().copy(), f.centroid_xz, f.representative, f.list_score, f.entered)
+        [TrackedFrontier(f.id, f.cells.to_numpy().copy(), f.centroid_xz, f.representative, f.list_score, f.entered,
+                         f.list_count)
          for f in s.frontiers],
         [Suppressed(r.frontier_id, r.x, r.z, r.reason) for r in s.suppressed],
         s.unreachable, s.next_frontier_id,

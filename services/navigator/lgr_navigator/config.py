@@ -29,6 +29,13 @@ class NavigatorConfig:
     way to it); seen again, it is confirmed; missed from every one, it is dismissed as a false
     detection. Closer than the first already: believed at once."""
 
+    lookout_spacing_m: float | None = 2.0
+    """When no frontier is left and the target was not found, look again from the nearest
+    reachable place at least this far from every viewpoint so far (None: stop, `no_frontier`).
+    A map without frontiers is complete, the search is not: the detector misses far, small and
+    high objects (a television on a wall is out of the camera's view within ~3 m), so another
+    look from elsewhere can still find the target. Shared by every policy."""
+
     # Planning.
     unknown_cost: float | None = None
     """Cost per metre of driving through unknown cells (>= 1), or None to treat them as blocked."""
@@ -74,6 +81,8 @@ class NavigatorConfig:
             raise ValueError(f"unknown_cost must be >= 1 (or None for blocked), got {self.unknown_cost}")
         if self.fused_weight not in ("exp", "inverse"):
             raise ValueError(f"fused_weight must be 'exp' or 'inverse', got {self.fused_weight!r}")
+        if self.lookout_spacing_m is not None and self.lookout_spacing_m <= 0:
+            raise ValueError(f"lookout_spacing_m must be > 0 (or None), got {self.lookout_spacing_m}")
         for name in ("robot_radius_m", "success_distance_m", "fused_scale_m", "goal_tolerance_m", "lgr_sector_deg"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")

@@ -9,7 +9,9 @@ episode), runs one Dijkstra from the robot, and then:
    metres away and dismissed when it is not seen again (detectors have false positives);
 2. otherwise lets the subgoal policy pick among the reachable frontiers, keeping the current
    subgoal unless the new one is clearly better (hysteresis) and abandoning subgoals the robot
-   oscillates to and from, or drives towards without getting closer.
+   oscillates to and from, or drives towards without getting closer;
+3. when no frontier is left, looks again from the nearest reachable place away from every
+   viewpoint so far (a lookout: detectors miss things), and stops only when there is none.
 Frontiers it cannot reach are returned in `Decision.unreachable`, for the mapper.
 """
 
@@ -34,7 +36,7 @@ from lgr_navigator.policies import Candidate, PolicyContext, SubgoalPolicy
 
 log = logging.getLogger(__name__)
 
-SubgoalKind = Literal["frontier", "target", "verify", "approach"]
+SubgoalKind = Literal["frontier", "target", "verify", "approach", "lookout"]
 
 
 @dataclass(frozen=True)
@@ -119,6 +121,8 @@ class Navigator:
         self._verifying: tuple[float, float] | None = None
         self._failed_looks: list[tuple[tuple[float, float], int]] = []
         """Unconfirmed targets and how many looks at them found nothing."""
+        self.viewpoints_xz: list[tuple[float, float]] = []
+        """Where the robot captured its viewpoints (lookouts keep away from them)."""
         self._state: MapState | None = None
 
     # -- inputs from the episode loop -----------------------------------------------------------
@@ -141,6 +145,7 @@ class Navigator:
     def decide(self, state: MapState, pose: RobotPose) -> Decision:
         """The subgoal after integrating a viewpoint (or why the episode stops)."""
         self._state = state
+        self.viewpoints_xz.append((pose.x, pose.z))
         self.excluded.update(state.unreachable)
         costmap, field_ = self._search(state, pose)
         if isinstance(field_, PlanningError):
@@ -165,7 +170,8 @@ class Navigator:
         chosen, abandoned = self._choose(candidates, PolicyContext(state.ranking, rng))
         unreachable += abandoned
         if chosen is None:
-            return Decision(stop="no_frontier", unreachable=unreachable)
+            lookout = self._lookout(costmap, field_)
+            return Decision(subgoal=lookout, stop=None if lookout else "no_frontier", unreachable=unreachable)
         subgoal = self._subgoal("frontier", chosen.goal, costmap, field_.path_to(chosen.goal), chosen.frontier.id)
         return Decision(subgoal=subgoal, unreachable=unreachable)
 
@@ -337,6 +343,25 @@ class Navigator:
         # A prefix of a shortest path is the shortest path to its end: same field, same cells.
         goal = (int(subgoal.path.cells[close[0], 0]), int(subgoal.path.cells[close[0], 1]))
         return self._subgoal("verify", goal, costmap, field_.path_to(goal), None)
+
+    def _lookout(self, costmap: CostMap, field_: DistanceField) -> Subgoal | None:
+        """The nearest reachable cell at least `lookout_spacing_m` from every viewpoint so far,
+        or None (off, or the whole reachable map is that close to where the robot looked)."""
+        spacing = self.config.lookout_spacing_m
+        if spacing is None:
+            return None
+        rows, cols = np.nonzero(np.isfinite(field_.dist))
+        xs, zs = costmap.frame.to_world(rows, cols)
+        away = np.ones(len(rows), dtype=bool)
+        for x, z in self.viewpoints_xz:
+            away &= np.hypot(xs - x, zs - z) >= spacing
+        if not away.any():
+            return None
+        rows, cols = rows[away], cols[away]
+        best = int(np.argmin(field_.dist[rows, cols]))
+        goal = (int(rows[best]), int(cols[best]))
+        log.info("no frontier left: looking again from (%.2f, %.2f)", *costmap.world(goal))
+        return self._subgoal("lookout", goal, costmap, field_.path_to(goal), None)
 
     def _approach(self, targets: list[ObjectInstance], candidates: list[Candidate], costmap: CostMap,
                   field_: DistanceField) -> Subgoal | None:

@@ -27,6 +27,7 @@ class NavigatorSettings(LgrSettings):
     navigator_target_min_detections: Annotated[int, Field(ge=1)] = _DEFAULTS.target_min_detections
     navigator_verify_distances_m: tuple[Annotated[float, Field(gt=0)], ...] = _DEFAULTS.verify_distances_m
     """A JSON list in the environment: `LGR_NAVIGATOR_VERIFY_DISTANCES_M=[2.0,1.2]`."""
+    navigator_lookout_spacing_m: Annotated[float, Field(gt=0)] | None = _DEFAULTS.lookout_spacing_m
     navigator_unknown_cost: Annotated[float, Field(ge=1)] | None = _DEFAULTS.unknown_cost
     navigator_fused_weight: WeightForm = _DEFAULTS.fused_weight
     navigator_fused_scale_m: Annotated[float, Field(gt=0)] = _DEFAULTS.fused_scale_m

@@ -46,6 +46,9 @@ class RankerSettings(LgrSettings):
     """A TOML file replacing the embedding backend's packaged room descriptions."""
     ranker_room_weight: Annotated[float, Field(ge=0, le=1)] = 0.7
     """Embedding backend: weight of target-to-room affinity against target-to-object affinity."""
+    ranker_room_temperature: Annotated[float, Field(gt=0, le=10)] = 0.1
+    """Embedding backend: temperature of the room prior that scores a view with no detection
+    (the soft maximum of the target's room affinities; small = optimistic, large = their mean)."""
     ranker_torch_threads: Annotated[int, Field(ge=1, le=64)] = 1
     ranker_device: str = "cpu"
 
@@ -98,6 +101,7 @@ class RankerConfig:
     prompts_dir: Path | None = None
     rooms_file: Path | None = None
     room_weight: float = 0.7
+    room_temperature: float = 0.1
     torch_threads: int = 1
     device: str = "cpu"
     timeout_s: float = 60.0
@@ -123,6 +127,7 @@ class RankerConfig:
             prompts_dir=settings.ranker_prompts_dir,
             rooms_file=settings.ranker_rooms_file,
             room_weight=settings.ranker_room_weight,
+            room_temperature=settings.ranker_room_temperature,
             torch_threads=settings.ranker_torch_threads,
             device=settings.ranker_device,
             timeout_s=settings.ranker_timeout_s,

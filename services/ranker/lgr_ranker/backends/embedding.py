@@ -11,6 +11,17 @@
    resembles the target (a view that shows the target itself scores highest). Views of a
    `no_room` category (`wall`: the view is blocked) rank after all views into a room. Scores are
    rounded to 1e-6 and ties go to the earlier candidate, so float noise cannot reorder them.
+3. **A view with no detection is no evidence of a wall.** Detectors miss what is far or small
+   (recall falls to a third at 4-5 m), so an empty view is as often an open doorway or a
+   corridor into unseen rooms as a blank wall, and the room behind it is unknown. Its room term
+   is the target's expected affinity under a uniform prior over the room categories (`no_room`
+   ones left out), with P(target | room) proportional to exp(cos(target, room) / T), written
+   back on the cosine scale: `T · log(mean_r exp(cos(target, r) / T))`, a soft maximum; its
+   object term is `cos(target, nothing)`. It is not ranked as blocked. So for a room-specific
+   target (a toilet) an unexplored direction outranks a view that plainly shows another room,
+   while a view that shows the target's own room, or the target, still outranks it. (Ranking
+   every empty view last sent the robot away from the doorways of the small rooms where such
+   targets are: README "what was wrong".)
 
 Why one text per object rather than one sentence per view: the per-object vectors are cached
 per text, so after warm-up a request costs a few dot products (the house vocabulary is small),
@@ -109,11 +120,13 @@ def load_minilm(device: str = "cpu", threads: int = 1) -> Encode:
 
 class EmbeddingBackend:
     def __init__(self, load: Callable[[], Encode], texts: RoomTexts, *, model: str = "all-MiniLM-L6-v2",
-                 room_weight: float = 0.7, max_texts: int = 50_000) -> None:
+                 room_weight: float = 0.7, room_temperature: float = 0.1, max_texts: int = 50_000) -> None:
         self.name = f"embedding:{model}"
-        self.fingerprint = hashlib.sha256(f"{model}|{texts.digest}|{room_weight!r}".encode()).hexdigest()[:16]
+        self.fingerprint = hashlib.sha256(
+            f"{model}|{texts.digest}|{room_weight!r}|{room_temperature!r}".encode()).hexdigest()[:16]
         self.texts = texts
         self.room_weight = room_weight
+        self.room_temperature = room_temperature
         self._load = load
         self._encode: Encode | None = None
         self._load_lock = threading.Lock()
@@ -125,7 +138,7 @@ class EmbeddingBackend:
     @classmethod
     def from_config(cls, config: RankerConfig) -> EmbeddingBackend:
         return cls(lambda: load_minilm(config.device, config.torch_threads), RoomTexts.load(config.rooms_file),
-                   model=config.model, room_weight=config.room_weight)
+                   model=config.model, room_weight=config.room_weight, room_temperature=config.room_temperature)
 
     @property
     def ready(self) -> bool:
@@ -178,17 +191,28 @@ class EmbeddingBackend:
         """Step 1: the mean cosine of a view's objects to each room."""
         return (self.object_matrix(objects) @ rooms.T).mean(axis=0)
 
+    def unknown_room_affinity(self, target_room: np.ndarray, categories: tuple[str, ...]) -> float:
+        """The room term of a view with no detection: the soft maximum (log-mean-exp at the
+        room temperature) of the target's affinities to the rooms it could be (module docstring)."""
+        rooms = [i for i, name in enumerate(categories) if name.lower() not in self.texts.no_room]
+        values = target_room[rooms] if rooms else target_room
+        t = self.room_temperature
+        top = float(values.max())
+        return top + t * float(np.log(np.mean(np.exp((values - top) / t))))
+
     def rank_sync(self, query: Query) -> RankOutcome:
         rooms = self.room_matrix(query.room_categories)
         target = self.vector(self.texts.target.format(target=query.target))
         target_room = rooms @ target
-        scores, labels = [], []
+        scores, labels, blocked = [], [], []
         for candidate in query.candidates:
             room = int(np.argmax(self.room_scores(candidate.objects, rooms)))
             seen = float(np.max(self.object_matrix(candidate.objects) @ target))
-            scores.append(round(self.room_weight * float(target_room[room]) + (1 - self.room_weight) * seen, 6))
+            affinity = float(target_room[room]) if candidate.objects else self.unknown_room_affinity(
+                target_room, query.room_categories)
+            scores.append(round(self.room_weight * affinity + (1 - self.room_weight) * seen, 6))
             labels.append(query.room_categories[room])
-        blocked = [label.lower() in self.texts.no_room for label in labels]
+            blocked.append(bool(candidate.objects) and labels[-1].lower() in self.texts.no_room)
         order = tuple(sorted(range(len(scores)), key=lambda i: (blocked[i], -scores[i], i)))
         return RankOutcome(order=order, rooms=tuple(labels), parse=ParseInfo(status="ok", detail="embedding scores"),
                            llm_calls=model_calls(query))
