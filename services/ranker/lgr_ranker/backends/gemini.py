@@ -16,7 +16,7 @@ from urllib.parse import quote
 from lgr_common.errors import BackendError
 from lgr_common.metrics import Counters
 
-from lgr_ranker.backends.http import CircuitBreaker, ResilientPost, http_client
+from lgr_ranker.backends.http import ResilientPost
 from lgr_ranker.settings import RankerConfig
 
 
@@ -30,9 +30,7 @@ class GeminiChat:
 
     @classmethod
     def from_config(cls, config: RankerConfig, counters: Counters) -> GeminiChat:
-        post = ResilientPost(http_client(config.timeout_s), name="gemini", counters=counters, retries=config.retries,
-                             backoff_s=config.backoff_s, backoff_max_s=config.backoff_max_s,
-                             breaker=CircuitBreaker(config.breaker_failures, config.breaker_reset_s))
+        post = ResilientPost.from_config("gemini", config, counters)
         return cls(post, base_url=config.base_url or "https://generativelanguage.googleapis.com", model=config.model,
                    api_key=config.api_key)
 

@@ -18,12 +18,15 @@ import logging
 import random
 import time
 from collections.abc import Awaitable, Callable
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import httpx
 
 from lgr_common.errors import BackendError
 from lgr_common.metrics import Counters
+
+if TYPE_CHECKING:
+    from lgr_ranker.settings import RankerConfig
 
 log = logging.getLogger(__name__)
 RETRYABLE_STATUS = frozenset({408, 409, 425, 429, 500, 502, 503, 504})
@@ -91,6 +94,13 @@ class ResilientPost:
         self._sleep = sleep
         # Jitter only spreads retries in time; it never touches an answer, so its seed is free.
         self._rng = rng or random.Random()
+
+    @classmethod
+    def from_config(cls, name: str, config: RankerConfig, counters: Counters) -> ResilientPost:
+        """The timeouts, retries and breaker of the ranker's settings, on a pooled client."""
+        return cls(http_client(config.timeout_s), name=name, counters=counters, retries=config.retries,
+                   backoff_s=config.backoff_s, backoff_max_s=config.backoff_max_s,
+                   breaker=CircuitBreaker(config.breaker_failures, config.breaker_reset_s))
 
     def delay(self, attempt: int, hint: float | None) -> float:
         """Retry-After when the server gave one (capped), else exponential backoff with equal jitter."""

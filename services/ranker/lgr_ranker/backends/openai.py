@@ -11,7 +11,7 @@ from __future__ import annotations
 from lgr_common.errors import BackendError
 from lgr_common.metrics import Counters
 
-from lgr_ranker.backends.http import CircuitBreaker, ResilientPost, http_client
+from lgr_ranker.backends.http import ResilientPost
 from lgr_ranker.settings import RankerConfig
 
 
@@ -25,9 +25,7 @@ class OpenAIChat:
 
     @classmethod
     def from_config(cls, config: RankerConfig, counters: Counters) -> OpenAIChat:
-        post = ResilientPost(http_client(config.timeout_s), name="openai", counters=counters, retries=config.retries,
-                             backoff_s=config.backoff_s, backoff_max_s=config.backoff_max_s,
-                             breaker=CircuitBreaker(config.breaker_failures, config.breaker_reset_s))
+        post = ResilientPost.from_config("openai", config, counters)
         return cls(post, base_url=config.base_url or "https://api.openai.com/v1", model=config.model,
                    api_key=config.api_key)
 
