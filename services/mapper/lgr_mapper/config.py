@@ -69,7 +69,7 @@ class MapperConfig:
     `mean` (the sum divided by the number of rankings the cell received). A sum grows with how
     often a place was looked at, not with how promising it is: frontiers the robot saw from many
     viewpoints outscore a new one ranked first once, and the scores outgrow w(d). The mean keeps
-    every score in [1/(k+N), 1/(k+1)], whatever the history (README: what was wrong)."""
+    every score in [1/(k+N), 1/(k+1)], whatever the history (mapper README, "Mean fusion")."""
     score_decay: float = 1.0
     """Before each viewpoint's ranking is added, older scores are multiplied by this (1 = the
     paper's plain sum)."""

@@ -21,7 +21,7 @@
    target (a toilet) an unexplored direction outranks a view that plainly shows another room,
    while a view that shows the target's own room, or the target, still outranks it. (Ranking
    every empty view last sent the robot away from the doorways of the small rooms where such
-   targets are: README "what was wrong".)
+   targets are: services/navigator/README.md, "What we learned".)
 
 Why one text per object rather than one sentence per view: the per-object vectors are cached
 per text, so after warm-up a request costs a few dot products (the house vocabulary is small),
