@@ -39,3 +39,19 @@ def two_rooms(door: bool = True) -> dict[str, Any]:
         writer.add_door("door|1|2", "Doorway_10", "room|1", "room|2", (4, 1.5), (4, 2.5))
     writer.add_object(obj("2|0", "Toilet_2", 6.6, 0.47, 3.6, 180))
     return writer.house()
+
+
+def open_plan(empty: bool = True) -> dict[str, Any]:
+    """A kitchen open to a living room, as ProcTHOR writes it: the wall sides on their shared
+    segment are marked `"empty": true`. No door connects them."""
+    data = two_rooms(door=False)
+    for wall in data["walls"]:
+        if wall["id"] in _shared_sides(data):
+            wall["empty"] = empty
+    return data
+
+
+def _shared_sides(data: dict[str, Any]) -> set[str]:
+    """Wall sides on the x = 4 segment between the two rooms of `two_rooms`."""
+    return {w["id"] for w in data["walls"] if "exterior" not in w["id"]
+            and all(abs(p["x"] - 4.0) < 1e-6 for p in w["polygon"])}

@@ -7,6 +7,8 @@ the world, the motion model and the ground truth need:
 - rooms with their floor polygons (x, z);
 - walls merged per segment: ProcTHOR lists each wall once per side (two rooms, or a room and
   `wall|exterior|...`), so sides on the same segment become one wall with the union of holes;
+- open connections: a side marked `"empty": true` (a kitchen open to a living room) is no wall
+  at all: the segment it lies on renders nothing and blocks nothing;
 - holes: interior doors are open passages; exterior doors stay closed (the robot stays inside
   the house); windows are cut out of the wall above their sill;
 - objects flattened depth-first (children after their parent) with instance ids 1, 2, ... in
@@ -278,7 +280,8 @@ class _Parser:
         if isinstance(color, dict) and all(isinstance(color.get(c), (int, float)) for c in "rgb"):
             rgb = (float(color["r"]), float(color["g"]), float(color["b"]))
         return {"id": wall_id, "a": ends[0], "b": ends[1], "height": height, "color": rgb,
-                "material": str(material.get("name", "")), "exterior": "exterior" in wall_id}
+                "material": str(material.get("name", "")), "exterior": "exterior" in wall_id,
+                "empty": wall.get("empty") is True}
 
     def hole(self, value: Any, path: str, key: str, walls: dict[str, dict[str, Any]],
              room_ids: set[str]) -> tuple[Hole | None, Door | None, str]:
@@ -347,6 +350,8 @@ def _merge_walls(sides: list[dict[str, Any]], holes: dict[str, list[Hole]]) -> t
             placed.append((sa + v * hole.start_m, sa + v * hole.end_m, hole))
     walls = []
     for group in groups.values():
+        if any(s["empty"] for s in group):  # an open connection between two rooms: no wall there
+            continue
         group.sort(key=lambda s: s["exterior"])  # an interior side names the wall and its colour
         first = group[0]
         a, b = np.array(first["a"]), np.array(first["b"])
