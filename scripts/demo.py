@@ -34,7 +34,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     services_log = args.out / "services.log"
     started = time.perf_counter()
-    print(f"demo: starting the five services (lgr up; log in {services_log}) ...", flush=True)
+    print(f"demo: starting the five services (lgr up, insecure loopback mode: no TLS, no authentication, "
+          f"this machine only; log in {services_log}) ...", flush=True)
     # Ports of its own, so the demo runs beside any `lgr up` already running.
     env = private_env()
     with LocalStack(env, log_path=services_log):

@@ -6,11 +6,15 @@ import sys
 from collections.abc import Callable
 from importlib.metadata import entry_points
 
+from lgr_common.errors import SettingError
+
 from lgr_cli import __version__
 
 BUILTINS: dict[str, tuple[str, str]] = {
     "up": ("lgr_cli.up:main", "start all five services locally, supervised (Ctrl-C stops them)"),
     "status": ("lgr_cli.status:main", "one line per service from its heartbeat; exit 0 when all are healthy"),
+    "router": ("lgr_cli.router:main", "the Zenoh router of a deployment (TLS, users, access control from settings)"),
+    "certs": ("lgr_cli.certs:main", "make a local CA, certificates, passwords and secrets for a secure deployment"),
     "eval": ("lgr_cli.evaluation.episodes:main", "run ObjectNav episodes and write results.json and summary.md"),
     "perception eval": ("lgr_cli.evaluation.perception:main", "detection quality against the simulator's ground truth"),
 }
@@ -44,6 +48,16 @@ def main(argv: list[str] | None = None) -> None:
     if argv[0] == "--version":
         print(__version__)
         return
+    try:
+        result = _run(argv)
+    except SettingError as exc:  # one line naming the setting, not a traceback
+        print(f"lgr {argv[0]}: {exc}", file=sys.stderr)
+        sys.exit(2)
+    if isinstance(result, int):
+        sys.exit(result)
+
+
+def _run(argv: list[str]) -> object:
     command, rest = argv[0], argv[1:]
     if " ".join(argv[:2]) in BUILTINS:
         command, rest = " ".join(argv[:2]), argv[2:]
@@ -55,5 +69,4 @@ def main(argv: list[str] | None = None) -> None:
             print(f"lgr: unknown command {command!r}\n\n{_usage()}", file=sys.stderr)
             sys.exit(2)
         result = ep.load()(rest)  # type: ignore[attr-defined]
-    if isinstance(result, int):
-        sys.exit(result)
+    return result

@@ -4,6 +4,9 @@ Ctrl-C or SIGTERM stops them all. With `LGR_REDIS_URL` set, ranker workers run b
 (`--ranker-workers`, default 1); without it the API ranks inline. The ranker API listens where
 `LGR_RANKER_URL` points (default http://127.0.0.1:8751), so its clients find it; the Zenoh ports
 start at `LGR_ZENOH_BASE_PORT` (default 7451).
+
+This is the insecure loopback mode (no TLS, no authentication: one machine only), and it says so
+on start; the secure mode for a network is docker-compose.yml's, set up by `lgr certs`.
 """
 
 from __future__ import annotations
@@ -15,8 +18,9 @@ import signal
 import sys
 from urllib.parse import urlsplit
 
+from lgr_common import security
 from lgr_common.keys import SERVICES
-from lgr_common.settings import DEFAULT_RANKER_URL
+from lgr_common.settings import DEFAULT_RANKER_URL, LgrSettings
 
 from lgr_cli.supervisor import ProcessSpec, Supervisor
 
@@ -54,6 +58,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown services {unknown}; choose from {list(SERVICES)}")
     workers = args.ranker_workers if args.ranker_workers is not None else (1 if os.environ.get("LGR_REDIS_URL") else 0)
     supervisor = Supervisor(specs(services, workers))
+    settings = LgrSettings()
+    listen, connect = settings.zenoh_endpoints(services[0] if services else None)
+    supervisor.write(f"lgr up: zenoh {security.posture(settings, listen, connect)}")
 
     async def run() -> None:
         stop = asyncio.Event()

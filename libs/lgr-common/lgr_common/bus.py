@@ -25,7 +25,7 @@ from typing import Generic, TypeVar
 
 import zenoh
 
-from lgr_common import wire
+from lgr_common import security, wire
 from lgr_common.errors import ContractError, ErrorCode, ErrorInfo, LgrError, QueryTimeout, RemoteError
 from lgr_common.messages.base import Message
 from lgr_common.metrics import Counters
@@ -36,15 +36,40 @@ M = TypeVar("M", bound=Message)
 R = TypeVar("R", bound=Message)
 
 
-def zenoh_config(settings: LgrSettings, service: str | None = None) -> zenoh.Config:
-    """Peer (or client) mode on explicit endpoints, multicast scouting off unless asked."""
-    listen, connect = settings.zenoh_endpoints(service)
+def zenoh_config(settings: LgrSettings, service: str | None = None, mode: str | None = None) -> zenoh.Config:
+    """Peer (or client, or router) mode on explicit endpoints, multicast scouting off unless
+    asked, with the TLS, authentication and access control the settings ask for
+    (`lgr_common.security`; a SettingError names what is wrong)."""
+    listen, connect = _endpoints(settings, service, mode)
     config = zenoh.Config()
-    config.insert_json5("mode", json.dumps(settings.zenoh_mode))
+    config.insert_json5("mode", json.dumps(mode or settings.zenoh_mode))
     config.insert_json5("listen/endpoints", json.dumps(listen))
     config.insert_json5("connect/endpoints", json.dumps(connect))
     config.insert_json5("scouting/multicast/enabled", json.dumps(settings.zenoh_multicast))
+    if mode == "router":  # its admin space lists the open sessions (access control keeps clients out)
+        config.insert_json5("adminspace/enabled", "true")
+    security.apply(config, settings, listen, connect)
     return config
+
+
+def _endpoints(settings: LgrSettings, service: str | None, mode: str | None) -> tuple[list[str], list[str]]:
+    if mode == "router":  # a router listens where it is told and joins only the routers it is told
+        return list(settings.zenoh_listen), list(settings.zenoh_connect)
+    return settings.zenoh_endpoints(service)
+
+
+def open_session(settings: LgrSettings, service: str | None = None, mode: str | None = None) -> zenoh.Session:
+    """`zenoh.open` of `zenoh_config`; a session the router refuses raises a SettingError that
+    names the setting to fix (Zenoh itself only says "Unable to connect")."""
+    config = zenoh_config(settings, service, mode)
+    listen, connect = _endpoints(settings, service, mode)
+    log.info("zenoh: %s", security.posture(settings, listen, connect))
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as exc:
+        if "Unable to connect" in str(exc) and security.is_secure(settings):
+            raise security.explain_refusal(settings, connect, exc) from None
+        raise
 
 
 @dataclass(frozen=True)
@@ -162,9 +187,11 @@ class Bus:
         self._closed = False
 
     @classmethod
-    def open(cls, settings: LgrSettings, service: str | None = None, counters: Counters | None = None) -> Bus:
-        """Open a session from settings; call from inside the running loop."""
-        session = zenoh.open(zenoh_config(settings, service))
+    def open(cls, settings: LgrSettings, service: str | None = None, counters: Counters | None = None,
+             mode: str | None = None) -> Bus:
+        """Open a session from settings (`mode` overrides `LGR_ZENOH_MODE`, for `lgr router`);
+        call from inside the running loop."""
+        session = open_session(settings, service, mode)
         return cls(session, asyncio.get_running_loop(), counters)
 
     # -- publish -------------------------------------------------------------------------------

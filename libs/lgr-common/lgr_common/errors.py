@@ -8,6 +8,7 @@
     │   ├── GoalOccupied
     │   └── NoPathFound
     ├── EpisodeError              a command for an episode that is not loaded
+    ├── SettingError              a setting is wrong or does not work: names the LGR_ variable
     ├── TransportError            the bus or a peer failed
     │   ├── QueryTimeout          nobody answered a query in time
     │   └── RemoteError           the peer answered with an ErrorInfo
@@ -35,6 +36,7 @@ class ErrorCode(StrEnum):
     TIMEOUT = "timeout"
     TRANSPORT = "transport"
     BACKEND = "backend"
+    INVALID_SETTING = "invalid_setting"
     INTERNAL = "internal"
 
 
@@ -94,6 +96,18 @@ class EpisodeError(LgrError):
     code = ErrorCode.NO_EPISODE
 
 
+class SettingError(LgrError):
+    """A setting that is invalid or does not work (a certificate the router refuses, a wrong
+    password): the message starts with the `LGR_` variable to fix; `lgr` prints it as one line
+    and exits 2."""
+
+    code = ErrorCode.INVALID_SETTING
+
+    def __init__(self, variable: str, problem: str) -> None:
+        super().__init__(f"{variable}: {problem}", variable=variable, problem=problem)
+        self.variable, self.problem = variable, problem
+
+
 class TransportError(LgrError):
     code = ErrorCode.TRANSPORT
 
@@ -125,6 +139,7 @@ _BY_CODE: dict[ErrorCode, type[LgrError]] = {
     ErrorCode.TIMEOUT: QueryTimeout,
     ErrorCode.TRANSPORT: TransportError,
     ErrorCode.BACKEND: BackendError,
+    ErrorCode.INVALID_SETTING: LgrError,
     ErrorCode.INTERNAL: LgrError,
 }
 

@@ -6,6 +6,8 @@ state per robot id, which `robot_of` reads back from a concrete key.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 ROOT = "lgr"
 ANY_ROBOT = "*"
 SERVICES = ("simulator", "perception", "mapper", "ranker", "navigator")
@@ -75,3 +77,49 @@ def service_of_health(key: str) -> str:
     if len(parts) != 4 or parts[2] != "health":
         raise ValueError(f"not a health key: {key!r}")
     return parts[3]
+
+
+# -- who may use which key ---------------------------------------------------------------------
+# The secure deployment (docker-compose.yml, `lgr router`) authenticates every process as one
+# of these principals (its Zenoh user name) and lets it use exactly these keys; the router's
+# access control rules are derived from this table (`lgr_common.security.access_control`).
+
+
+@dataclass(frozen=True)
+class Grant:
+    """The key expressions one principal may use, by role."""
+
+    publish: tuple[str, ...] = ()
+    subscribe: tuple[str, ...] = ()
+    query: tuple[str, ...] = ()
+    """Send queries (and receive their replies)."""
+    answer: tuple[str, ...] = ()
+    """Declare queryables (receive queries, send replies)."""
+
+
+def _health_of(*services: str) -> tuple[str, ...]:
+    return tuple(health(service) for service in services)
+
+
+_SEE_HEALTH = (health(),)  # every process may read heartbeats (`lgr status --here` healthchecks)
+
+GRANTS: dict[str, Grant] = {
+    # A real robot joins as the simulator: it publishes the same views and pose and answers the
+    # same commands.
+    "simulator": Grant(publish=(views(), pose(), *_health_of("simulator")), subscribe=_SEE_HEALTH,
+                       answer=tuple(sim(command) for command in SIM_COMMANDS)),
+    "perception": Grant(publish=(detections(), *_health_of("perception")), subscribe=(views(), *_SEE_HEALTH)),
+    "mapper": Grant(publish=(map_state(), *_health_of("mapper")),
+                    subscribe=(views(), pose(), detections(), *_SEE_HEALTH),
+                    answer=tuple(mapper(command) for command in MAPPER_COMMANDS)),
+    "ranker": Grant(publish=_health_of("ranker", "ranker-worker"), subscribe=_SEE_HEALTH),
+    "navigator": Grant(publish=_health_of("navigator"), subscribe=(map_state(), *_SEE_HEALTH),
+                       query=(sim("capture"), sim("move"), *(mapper(c) for c in MAPPER_COMMANDS)),
+                       answer=(navigator("run"),)),
+    # `lgr eval --mode services`: sets episodes up, asks the navigator to run them, judges them.
+    "evaluator": Grant(subscribe=_SEE_HEALTH,
+                       query=(sim("episodes"), sim("reset"), sim("judge"), navigator("run"), mapper("snapshot"))),
+    # `lgr status` from an operator's machine: heartbeats only.
+    "monitor": Grant(subscribe=_SEE_HEALTH),
+}
+"""Principal (Zenoh user name) -> what it may do. Anything not granted is denied."""

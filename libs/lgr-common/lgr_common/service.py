@@ -104,14 +104,14 @@ async def _heartbeat(ctx: ServiceContext) -> None:
 
 
 async def run(name: str, settings: LgrSettings, main: Callable[[ServiceContext], Awaitable[None]],
-              version: str = __version__) -> int:
+              version: str = __version__, zenoh_mode: str | None = None) -> int:
     """Run a service until SIGTERM/SIGINT; returns the process exit code."""
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, stop.set)
     counters = Counters()
-    bus = Bus.open(settings, service=name, counters=counters)
+    bus = Bus.open(settings, service=name, counters=counters, mode=zenoh_mode)
     ctx = ServiceContext(name=name, settings=settings, bus=bus, counters=counters, stop=stop, version=version)
     heartbeat = asyncio.create_task(_heartbeat(ctx))
     main_task = asyncio.create_task(main(ctx))
@@ -137,8 +137,8 @@ async def run(name: str, settings: LgrSettings, main: Callable[[ServiceContext],
 
 
 def serve(name: str, settings: LgrSettings, main: Callable[[ServiceContext], Awaitable[None]],
-          version: str = __version__) -> None:
+          version: str = __version__, zenoh_mode: str | None = None) -> None:
     """Entry point helper: set up logging, run the service, exit with its code."""
     setup_logging(name, settings.log_level, settings.log_format)
     log.info("%s %s starting (robot %s)", name, version, settings.robot_id)
-    sys.exit(asyncio.run(run(name, settings, main, version)))
+    sys.exit(asyncio.run(run(name, settings, main, version, zenoh_mode)))

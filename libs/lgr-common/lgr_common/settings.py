@@ -8,13 +8,19 @@ Local defaults (no Docker, no router): every service listens on its own loopback
 others; any other process (`lgr status`, `lgr eval`) listens on a random loopback port and
 connects to all five. `LGR_ZENOH_LISTEN` and `LGR_ZENOH_CONNECT` replace those defaults (for
 example `tcp/10.0.0.5:7447` to reach a router).
+
+That local default is the insecure loopback mode: no TLS, no authentication, for one machine.
+The secure mode (docker-compose.yml, a robot joining over a network) sets the `LGR_ZENOH_TLS_*`
+and `LGR_ZENOH_USER`/`LGR_ZENOH_PASSWORD` settings below, which `lgr certs` generates
+(`lgr_common.security` turns them into Zenoh's own TLS, user/password and access control).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 LOCAL_ZENOH_OFFSETS: dict[str, int] = {"simulator": 0, "perception": 1, "mapper": 2, "ranker": 3, "navigator": 4}
@@ -52,13 +58,30 @@ class LgrSettings(BaseSettings):
     log_level: str = "INFO"
     log_format: Literal["text", "json"] = "text"
     heartbeat_s: Annotated[float, Field(gt=0)] = 1.0
+    # -- Zenoh security (unset: the insecure loopback mode) ----------------------------------
+    zenoh_tls_ca: Path | None = None
+    """The CA certificate (PEM) that signed every certificate of the deployment; required by
+    any `tls/` endpoint."""
+    zenoh_tls_cert: Path | None = None
+    """This process's certificate (PEM): served when it listens on `tls/`, presented to the
+    router when it connects (mutual TLS)."""
+    zenoh_tls_key: Path | None = None
+    """The private key (PEM) of `zenoh_tls_cert`."""
+    zenoh_user: str | None = None
+    """This process's Zenoh user name: one of the principals of `lgr_common.keys.GRANTS`."""
+    zenoh_password: SecretStr | None = None
+    zenoh_users_file: Path | None = None
+    """A process that accepts sessions (`lgr router`): the `user:password` lines it admits."""
+    zenoh_access_control: bool = False
+    """A process that accepts sessions: allow each user only the keys `keys.GRANTS` gives it."""
 
     @field_validator("zenoh_listen", "zenoh_connect", mode="before")
     @classmethod
     def _csv(cls, value: Any) -> Any:
         return _split_csv(value)
 
-    @field_validator("redis_url", mode="before")
+    @field_validator("redis_url", "zenoh_tls_ca", "zenoh_tls_cert", "zenoh_tls_key", "zenoh_user",
+                     "zenoh_password", "zenoh_users_file", mode="before")
     @classmethod
     def _empty_is_none(cls, value: Any) -> Any:
         return None if value == "" else value
