@@ -28,7 +28,7 @@ PACKAGES = {
     "services/ranker/Dockerfile": ("lgr-ranker", "lgr_ranker.settings:RankerSettings"),
     "services/navigator/Dockerfile": ("lgr-navigator", "lgr_navigator.settings:NavigatorSettings"),
 }
-BUILTIN = {"up", "status", "eval"}
+BUILTIN = {"up", "status", "eval", "router", "certs"}
 
 
 def package_of(spec: dict) -> tuple[str, type]:
@@ -127,7 +127,11 @@ def test_every_healthcheck_targets_a_real_endpoint(name):
     test = spec["healthcheck"]["test"]
     assert test[0] == "CMD"
     command = argv(spec["command"])
-    if test[1] == "lgr":
+    if command == ["lgr", "router"]:
+        # The router's TLS port accepts connections (its heartbeat needs credentials to read).
+        port = spec["environment"]["LGR_ZENOH_LISTEN"].rsplit(":", 1)[1]
+        assert test[1:3] == ["python", "-c"] and f"('127.0.0.1', {port})" in test[3]
+    elif test[1] == "lgr":
         # Reads the heartbeat the container's own process publishes (live: test_compose_live).
         assert test[1:4] == ["lgr", "status", "--service"] and "--here" in test
         assert test[4] == heartbeat_name(command)
@@ -188,13 +192,62 @@ def test_depends_on_healthy_services_have_healthchecks():
                 assert "healthcheck" in SERVICES[target], f"{name} waits for {target}, which has no healthcheck"
 
 
-def test_services_join_the_router_in_client_mode():
+def principal_of(spec: dict) -> str:
+    """The principal whose secrets a service loads (`env_file: [secrets/<principal>.env]`)."""
+    env_file, = spec["env_file"]
+    assert re.fullmatch(r"secrets/[\w-]+\.env", env_file), env_file
+    return env_file.split("/")[1].removesuffix(".env")
+
+
+def test_services_join_the_router_in_client_mode_with_their_own_credentials():
+    from lgr_common.keys import GRANTS
+
     router = SERVICES["zenoh"]
-    assert router["image"].startswith("eclipse/zenoh:")
-    assert "tcp/0.0.0.0:7447" in router["command"]
+    assert argv(router["command"]) == ["lgr", "router"] and principal_of(router) == "router"
+    environment = router["environment"]
+    assert environment["LGR_ZENOH_LISTEN"] == "tls/0.0.0.0:7447"
+    assert environment["LGR_ZENOH_ACCESS_CONTROL"] == "true" and environment["LGR_ZENOH_USERS_FILE"] == "/secrets/users.txt"
+    assert environment["LGR_ZENOH_TLS_CERT"] == "/secrets/router.pem"
+    principals = {}
     for name, spec in BUILT.items():
+        if name == "zenoh":
+            continue
         environment = spec["environment"]
-        assert environment["LGR_ZENOH_MODE"] == "client" and environment["LGR_ZENOH_CONNECT"] == "tcp/zenoh:7447", name
+        assert environment["LGR_ZENOH_MODE"] == "client" and environment["LGR_ZENOH_CONNECT"] == "tls/zenoh:7447", name
+        principal = principals[name] = principal_of(spec)
+        assert principal in GRANTS, f"{name}: {principal} is not a principal of lgr_common.keys.GRANTS"
+        assert environment["LGR_ZENOH_TLS_CA"] == "/secrets/ca.pem"
+        assert environment["LGR_ZENOH_TLS_CERT"] == f"/secrets/{principal}.pem", name
+        assert environment["LGR_ZENOH_TLS_KEY"] == f"/secrets/{principal}.key", name
+        assert "./secrets:/secrets:ro" in spec["volumes"], name
+    assert principals == {"simulator": "simulator", "perception": "perception", "mapper": "mapper",
+                          "ranker-api": "ranker", "ranker-worker": "ranker", "navigator": "navigator",
+                          "evaluator": "evaluator"}
     assert SERVICES["mapper"]["environment"]["LGR_RANKER_URL"] == "http://ranker-api:8751"
     assert all(SERVICES[n]["environment"]["LGR_REDIS_URL"] == "redis://redis:6379/0"
                for n in ("mapper", "ranker-api", "ranker-worker"))
+
+
+def test_every_host_port_is_secure_and_no_secret_is_committed(tmp_path, monkeypatch):
+    """The two published ports need credentials: the router TLS + users + access control (above),
+    the ranker API its bearer token, which `lgr certs` generates into the env file compose loads;
+    neither .env nor the compose file carries a password, a token or a key."""
+    from lgr_cli.certs import DEFAULT_HOSTS, generate
+    from lgr_ranker.cli import main as ranker_main
+
+    published = {name for name, spec in SERVICES.items() if spec.get("ports")}
+    assert published == {"zenoh", "ranker-api"}
+    envs = generate(tmp_path, list(DEFAULT_HOSTS), days=1)
+    for name in ("ranker-api", "mapper"):  # the API requires the token, its client sends it
+        values = dict(line.split("=", 1) for line in envs[principal_of(SERVICES[name])].read_text().splitlines())
+        assert len(values["LGR_RANKER_AUTH_TOKEN"]) >= 32
+    committed = (REPO / ".env").read_text() + (REPO / "docker-compose.yml").read_text()
+    assert not re.search(r"(PASSWORD|TOKEN|API_KEY)\s*[=:]\s*\S", committed.replace("${", "")), "a committed secret"
+    assert "secrets/" in (REPO / ".gitignore").read_text() and "secrets" in (REPO / ".dockerignore").read_text()
+    # Without its token the API refuses to serve beyond loopback, as compose runs it.
+    monkeypatch.delenv("LGR_RANKER_AUTH_TOKEN", raising=False)
+    command = argv(SERVICES["ranker-api"]["command"])
+    from lgr_common.errors import SettingError
+
+    with pytest.raises(SettingError, match="LGR_RANKER_AUTH_TOKEN"):
+        ranker_main(command[2:])

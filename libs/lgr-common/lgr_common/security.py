@@ -42,13 +42,21 @@ _ROLE_MESSAGES: dict[str, tuple[tuple[str, str], ...]] = {
 }
 
 
+# Every admitted session may learn where subscribers and queryables are (routing metadata, no
+# data): a Zenoh client sends a publication only once it knows a subscriber matches, and the
+# router forwards a wildcard subscription (`lgr/*/health/*`) as it is, which no narrower rule
+# of the publisher's would include.
+_ROUTING = {"id": "routing", "permission": "allow", "messages": ["declare_subscriber", "declare_queryable"],
+            "flows": ["egress"], "key_exprs": [f"{keys.ROOT}/**"]}
+
+
 def access_control(grants: dict[str, keys.Grant] = keys.GRANTS) -> dict:
     """Zenoh's `access_control` section: deny by default; each principal (matched by its
     user name) is allowed exactly the messages of its roles on its keys."""
-    rules, subjects, policies = [], [], []
+    rules, subjects, policies = [_ROUTING], [], []
     for principal, grant in grants.items():
         subjects.append({"id": principal, "usernames": [principal]})
-        ids = []
+        ids = [_ROUTING["id"]]
         for role, pairs in _ROLE_MESSAGES.items():
             key_exprs = list(getattr(grant, role))
             if not key_exprs:
