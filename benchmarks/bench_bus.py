@@ -7,6 +7,14 @@ case for compression).
 Sender and receiver are separate processes on loopback; both stamp CLOCK_MONOTONIC (shared by
 all processes of the machine), and the receiver sends its stamp back, so the latency is truly
 one way. Target: adapter under 1.5x the bare transport.
+
+The cost of the secure mode: the same adapter measure with both peers on `tls/` endpoints, each
+presenting a certificate of a `lgr certs` deployment (mutual TLS), against the adapter on plain
+`tcp/` (`bus.views_one_way_latency_tls.*`), shared memory off in both (on one machine Zenoh
+would otherwise hand large payloads over shared memory and bypass the link, which is not what a
+network sees); tcp and TLS runs alternate, three each, and the medians are over all their
+rounds. User/password authentication costs only at the handshake, and access control runs on
+a router (not in this peer-to-peer measure).
 """
 
 from __future__ import annotations
@@ -21,12 +29,14 @@ import sys
 import time
 from pathlib import Path
 
+import zenoh
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import emit, log  # noqa: E402
 from lgr_common import keys, wire  # noqa: E402
-from lgr_common.bus import Bus  # noqa: E402
+from lgr_common.bus import Bus, zenoh_config  # noqa: E402
 from lgr_common.messages import ViewsMessage  # noqa: E402
 from lgr_common.settings import LgrSettings  # noqa: E402
 from tests.common.factories import views_message  # noqa: E402
@@ -43,10 +53,18 @@ from lgr_common.messages import ViewsMessage
 from lgr_common.settings import LgrSettings
 
 mode = sys.argv[1]
-settings = LgrSettings(zenoh_listen=[sys.argv[2]], zenoh_connect=[sys.argv[3]])
+extra = json.loads(sys.argv[4])
+shm = extra.pop("shm", True)
+settings = LgrSettings(zenoh_listen=[sys.argv[2]], zenoh_connect=[sys.argv[3]], **extra)
+
+def config():
+    config = zenoh_config(settings)
+    if not shm:
+        config.insert_json5("transport/shared_memory/enabled", "false")
+    return config
 
 async def adapter():
-    bus = Bus.open(settings)
+    bus = Bus(zenoh.open(config()), asyncio.get_running_loop())
     sub = bus.subscribe(keys.views(), ViewsMessage)
     while True:
         received = await sub.get()
@@ -54,7 +72,7 @@ async def adapter():
         bus.session.put("bench/ack", struct.pack("<d", t1))
 
 def bare():
-    session = zenoh.open(zenoh_config(settings))
+    session = zenoh.open(config())
     def on_sample(sample):
         sample.payload.to_bytes()
         session.put("bench/ack", struct.pack("<d", time.monotonic()))
@@ -66,15 +84,24 @@ asyncio.run(adapter()) if mode == "adapter" else bare()
 """
 
 
-async def measure(mode: str, message: ViewsMessage, payload: bytes) -> list[float]:
-    sender_ep, receiver_ep = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
-    bus = Bus.open(LgrSettings(zenoh_listen=[sender_ep], zenoh_connect=[receiver_ep]))
+async def measure(mode: str, message: ViewsMessage, payload: bytes, tls: dict[str, dict[str, str]] | None = None,
+                  shm: bool = True) -> list[float]:
+    """`tls`: the sender's and the receiver's TLS settings (None: plain tcp); `shm`: Zenoh's
+    shared memory between the two processes."""
+    protocol = "tls" if tls else "tcp"
+    sender_ep, receiver_ep = f"{protocol}/127.0.0.1:{free_port()}", f"{protocol}/127.0.0.1:{free_port()}"
+    settings = LgrSettings(zenoh_listen=[sender_ep], zenoh_connect=[receiver_ep], **(tls or {}).get("sender", {}))
+    config = zenoh_config(settings)
+    if not shm:
+        config.insert_json5("transport/shared_memory/enabled", "false")
+    bus = Bus(zenoh.open(config), asyncio.get_running_loop())
     acks: asyncio.Queue[float] = asyncio.Queue()
     loop = asyncio.get_running_loop()
     ack_sub = bus.session.declare_subscriber(
         ACK, lambda s: loop.call_soon_threadsafe(acks.put_nowait, struct.unpack("<d", s.payload.to_bytes())[0]))
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    receiver = subprocess.Popen([sys.executable, "-c", RECEIVER, mode, receiver_ep, sender_ep], env=env)
+    receiver = subprocess.Popen([sys.executable, "-c", RECEIVER, mode, receiver_ep, sender_ep,
+                                 json.dumps({**(tls or {}).get("receiver", {}), "shm": shm})], env=env)
     key = keys.views("robot0")
     publisher = bus.session.declare_publisher(key)
     try:
@@ -118,14 +145,37 @@ def rendered_views() -> ViewsMessage:
     return message
 
 
+def tls_settings(directory: Path) -> dict[str, dict[str, str]]:
+    """Mutual TLS between two peers, with certificates of a fresh `lgr certs` deployment."""
+    from lgr_cli.certs import DEFAULT_HOSTS, generate
+
+    generate(directory, list(DEFAULT_HOSTS), days=1)
+    return {role: {"zenoh_tls_ca": str(directory / "ca.pem"), "zenoh_tls_cert": str(directory / f"{name}.pem"),
+                   "zenoh_tls_key": str(directory / f"{name}.key")}
+            for role, name in (("sender", "simulator"), ("receiver", "perception"))}
+
+
 async def main() -> None:
-    for kind, message in (("rendered", rendered_views()), ("noise", views_message(seed=0, noise=True)[0])):
-        payload = wire.encode(message)
-        log(f"bench_bus: {kind} 8-view frame of {len(payload) / 1e6:.2f} MB, {ROUNDS} rounds each")
-        bare = await measure("bare", message, payload)
-        adapter = await measure("adapter", message, payload)
-        emit(f"bus.views_one_way_latency.{kind}", statistics.median(adapter), "ms", "bare zenoh put/callback",
-             statistics.median(bare), bytes=len(payload))
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as secrets:
+        tls = tls_settings(Path(secrets))
+        for kind, message in (("rendered", rendered_views()), ("noise", views_message(seed=0, noise=True)[0])):
+            payload = wire.encode(message)
+            log(f"bench_bus: {kind} 8-view frame of {len(payload) / 1e6:.2f} MB, {ROUNDS} rounds each")
+            bare = await measure("bare", message, payload)
+            adapter = await measure("adapter", message, payload)
+            emit(f"bus.views_one_way_latency.{kind}", statistics.median(adapter), "ms", "bare zenoh put/callback",
+                 statistics.median(bare), bytes=len(payload))
+            plain, secure = [], []
+            for _ in range(3):  # alternate, so that a noisy spell of the machine hits both
+                plain_run = await measure("adapter", message, payload, shm=False)
+                secure_run = await measure("adapter", message, payload, tls, shm=False)
+                log(f"bench_bus: {kind} tcp {statistics.median(plain_run):.2f} ms, "
+                    f"tls {statistics.median(secure_run):.2f} ms (medians of one run each)")
+                plain, secure = plain + plain_run, secure + secure_run
+            emit(f"bus.views_one_way_latency_tls.{kind}", statistics.median(secure), "ms",
+                 "the adapter over tcp (shared memory off in both)", statistics.median(plain), bytes=len(payload))
 
 
 if __name__ == "__main__":
