@@ -64,6 +64,10 @@ def open_session(settings: LgrSettings, service: str | None = None, mode: str | 
     config = zenoh_config(settings, service, mode)
     listen, connect = _endpoints(settings, service, mode)
     log.info("zenoh: %s", security.posture(settings, listen, connect))
+    exposed = security.exposed(settings, listen)
+    if exposed:
+        log.warning("zenoh: listening on %s without TLS or authentication: anyone who reaches it can command "
+                    "the robot (see `lgr certs`)", ", ".join(exposed))
     try:
         return zenoh.open(config)
     except zenoh.ZError as exc:

@@ -18,6 +18,7 @@ name the setting that is wrong.
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import socket
 import ssl
@@ -79,6 +80,22 @@ def _tls(endpoints: list[str]) -> bool:
 def is_secure(settings: LgrSettings) -> bool:
     return bool(settings.zenoh_tls_ca or settings.zenoh_user or settings.zenoh_users_file
                 or settings.zenoh_access_control)
+
+
+def exposed(settings: LgrSettings, listen: list[str]) -> list[str]:
+    """Endpoints an insecure process listens on beyond loopback (worth a warning)."""
+    if is_secure(settings):
+        return []
+    out = []
+    for endpoint in listen:
+        try:
+            _, host, _ = _host_port(endpoint)
+            loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
+        except ValueError:
+            loopback = False
+        if not loopback:
+            out.append(endpoint)
+    return out
 
 
 def posture(settings: LgrSettings, listen: list[str], connect: list[str]) -> str:
