@@ -147,3 +147,21 @@ async def test_a_router_admits_credentialed_clients_and_enforces_their_grants(tm
         for bus in buses.values():
             bus.close()
         router.close()
+
+
+async def test_a_router_certificate_for_another_name_is_named(tmp_path):
+    envs = generate(tmp_path, ["zenoh"], days=1)  # the router's certificate is valid for `zenoh` only
+    port = free_port()
+
+    def fields(principal: str) -> dict[str, str]:
+        return {k[4:].lower(): v for k, v in (line.split("=", 1) for line in envs[principal].read_text().splitlines())}
+
+    router = open_session(LgrSettings.model_validate({**fields("router"), "zenoh_listen": [f"tls/127.0.0.1:{port}"]}),
+                          "router", mode="router")
+    try:
+        with pytest.raises(SettingError) as error:
+            Bus.open(LgrSettings.model_validate({**fields("monitor"), "zenoh_mode": "client",
+                                                 "zenoh_connect": [f"tls/localhost:{port}"]}))
+        assert error.value.variable == "LGR_ZENOH_CONNECT" and "lgr certs --host localhost" in str(error.value)
+    finally:
+        router.close()

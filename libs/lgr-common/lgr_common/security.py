@@ -299,6 +299,10 @@ def _probe_tls(settings: LgrSettings, raw: socket.socket, endpoint: str, host: s
             except (TimeoutError, socket.timeout):
                 return None
     except ssl.SSLCertVerificationError as exc:
+        if "mismatch" in (exc.verify_message or ""):
+            return SettingError("LGR_ZENOH_CONNECT", f"the router's certificate is not valid for {host!r} "
+                                                     f"({exc.verify_message}): dial a name it was made for, or "
+                                                     f"remake it with `lgr certs --host {host}`")
         return SettingError("LGR_ZENOH_TLS_CA", f"the router at {endpoint} presents a certificate that "
                                                 f"{settings.zenoh_tls_ca} does not accept: {exc.verify_message}")
     except ssl.SSLError as exc:
