@@ -3,9 +3,9 @@
 authentication and the access control rules derived from `lgr_common.keys.GRANTS`; the five
 services join it as clients with their own credentials and run an episode of `lgr eval --mode
 services`. Then: a client without credentials cannot connect, and a client holding the perception
-service's credentials can neither drive the robot (`lgr/{r}/sim/move`) nor start an episode
-(`lgr/{r}/navigator/run`): the simulator and the navigator never see those commands, while the
-real services carry on."""
+service's credentials can neither drive the robot (`lgr/{r}/sim/move`), nor start an episode
+(`lgr/{r}/navigator/run`), nor publish a fake pose: the simulator, the navigator and the mapper
+never see them, while the real services carry on."""
 
 from __future__ import annotations
 
@@ -31,6 +31,8 @@ from lgr_common.messages import (
     MoveResult,
     NavigateCommand,
     NavigateResult,
+    PoseMessage,
+    RobotPose,
 )
 from lgr_common.settings import LgrSettings
 
@@ -179,8 +181,13 @@ async def test_only_credentialed_services_use_their_keys(tmp_path):
         moves = beats.counter("simulator", "sim_commands", command="move")
         captures = beats.counter("simulator", "sim_commands", command="capture")
         runs = beats.counter("navigator", "bus_queries") + beats.counter("navigator", "bus_invalid")
+        poses = (beats.counter("mapper", "bus_received", key_expr=keys.pose())
+                 + beats.counter("mapper", "bus_invalid", key_expr=keys.pose()))
+        assert poses > 0  # the simulator's poses reach the mapper
         rogue = Bus.open(deployment.settings("perception"))
         try:
+            rogue.publish(keys.pose("eval0"), PoseMessage(robot_id="eval0", episode_id=episode["episode"],
+                                                          pose=RobotPose(x=0.0, z=0.0)))  # a fake pose
             move = MoveCommand(episode_id=episode["episode"], waypoints=[(0.0, 0.0)])
             rogue.publish(keys.sim("move", "eval0"), move)
             with pytest.raises(QueryTimeout):
@@ -202,6 +209,8 @@ async def test_only_credentialed_services_use_their_keys(tmp_path):
         assert beats.counter("simulator", "sim_commands", command="move") == moves  # the robot did not move
         assert beats.counter("simulator", "sim_commands", command="capture") == captures + 1
         assert beats.counter("navigator", "bus_queries") + beats.counter("navigator", "bus_invalid") == runs
+        assert (beats.counter("mapper", "bus_received", key_expr=keys.pose())
+                + beats.counter("mapper", "bus_invalid", key_expr=keys.pose())) == poses  # no fake pose arrived
         assert beats.fresh(["router", *keys.SERVICES])  # the real services carry on
         assert all(p.poll() is None for p in deployment.processes.values())
     finally:
