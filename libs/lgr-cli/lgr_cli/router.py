@@ -11,7 +11,8 @@ the router-side metrics:
 - `router_refused{reason=tls|usrpwd}`: sessions refused at the handshake (no or a foreign client
   certificate; a missing or wrong user/password). Zenoh 1.10 keeps no counter of these (its admin
   space `@/<zid>/router/metrics` holds only `zenoh_build_info`), but logs each one on the
-  accepting side; the router reads its own Zenoh log (stdout) and counts those records.
+  accepting side; the router reads its own Zenoh log (stdout) and counts those records (a
+  `RUST_LOG` set in its environment replaces the log filter that makes them visible).
 - `router_sessions{user=...}`: the sessions open now, by authenticated user (Zenoh's admin space).
 
 Messages that access control denies to an admitted session are not counted: Zenoh logs them only
