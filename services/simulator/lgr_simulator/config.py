@@ -30,6 +30,15 @@ class RenderConfig:
     """`auto`: EGL when its plugin loads, else the tiny renderer. Never chosen by timing, so the
     same machine always renders the same pixels."""
     rgb_format: Literal["png", "jpeg"] = "png"
+    meshes: bool = True
+    """Draw objects with furniture meshes (`lgr_simulator.meshes`); False: every object a box."""
+    mesh_cache_dir: str = ""
+    """Where converted meshes are kept ("" = $XDG_CACHE_HOME/lgr/meshes, else ~/.cache/lgr/meshes)."""
+    rgb_noise_std: float = 0.0
+    """Sensor noise: Gaussian RGB noise, standard deviation in 8-bit levels (0 = off)."""
+    depth_noise: float = 0.0
+    """Sensor noise: Gaussian depth noise of standard deviation `depth_noise * z**2` metres (0 = off;
+    ~0.0016 is a Kinect-class camera: 1.6 mm at 1 m, 4 cm at 5 m)."""
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:
@@ -40,6 +49,8 @@ class RenderConfig:
             raise ValueError("need 0 <= depth_min_m < depth_max_m")
         if self.views < 1 or self.views > 32:
             raise ValueError("views must lie in 1..32")
+        if self.rgb_noise_std < 0 or self.depth_noise < 0:
+            raise ValueError("sensor noise must be non-negative")
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,8 @@ class Room:
     room_type: str
     polygon: np.ndarray
     """(N, 2) floor polygon, (x, z) metres."""
+    floor_material: str = ""
+    """`floorMaterial.name` of the file ("" when absent): picks the floor's look."""
 
     @property
     def area_m2(self) -> float:
@@ -251,7 +253,9 @@ class _Parser:
             ])
             if planar.polygon_area(polygon) < 1e-4:
                 raise self.fail(f"{path}.floorPolygon", "the floor polygon has no area")
-            rooms.append(Room(room_id, room_type, polygon))
+            material = room.get("floorMaterial")
+            floor = str(material.get("name", "")) if isinstance(material, dict) else ""
+            rooms.append(Room(room_id, room_type, polygon, floor))
         return rooms
 
     def wall_side(self, value: Any, path: str, room_ids: set[str]) -> dict[str, Any]:

@@ -21,6 +21,10 @@ class SimulatorSettings(LgrSettings):
     sim_views: Annotated[int, Field(ge=1, le=32)] = 8
     sim_renderer: Literal["auto", "egl", "tiny"] = "auto"
     sim_rgb_format: Literal["png", "jpeg"] = "png"
+    sim_meshes: bool = True
+    sim_mesh_cache: str = ""
+    sim_rgb_noise: Annotated[float, Field(ge=0)] = 0.0
+    sim_depth_noise: Annotated[float, Field(ge=0)] = 0.0
     sim_robot_radius_m: Annotated[float, Field(gt=0)] = 0.18
     sim_grid_resolution_m: Annotated[float, Field(gt=0)] = 0.05
     sim_success_distance_m: Annotated[float, Field(gt=0)] = 1.0
@@ -41,7 +45,8 @@ class SimulatorSettings(LgrSettings):
             width=self.sim_width, height=self.sim_height, hfov_deg=self.sim_hfov_deg,
             depth_min_m=self.sim_depth_min_m, depth_max_m=self.sim_depth_max_m,
             camera_height_m=self.sim_camera_height_m, pitch_deg=self.sim_pitch_deg, views=self.sim_views,
-            renderer=self.sim_renderer, rgb_format=self.sim_rgb_format,
+            renderer=self.sim_renderer, rgb_format=self.sim_rgb_format, meshes=self.sim_meshes,
+            mesh_cache_dir=self.sim_mesh_cache, rgb_noise_std=self.sim_rgb_noise, depth_noise=self.sim_depth_noise,
         )
         return SimulatorConfig(
             render=render, robot_radius_m=self.sim_robot_radius_m, grid_resolution_m=self.sim_grid_resolution_m,

@@ -13,7 +13,6 @@ and maps it to instance ids.
 
 from __future__ import annotations
 
-import colorsys
 import contextlib
 import ctypes
 import importlib.util
@@ -22,7 +21,6 @@ import logging
 import math
 import os
 import sys
-import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -32,7 +30,7 @@ from lgr_common.geometry import camera_to_world
 from lgr_common.messages import Intrinsics
 from pybullet_utils import bullet_client
 
-from lgr_simulator import planar
+from lgr_simulator import appearance, meshes, planar, sensor
 from lgr_simulator.config import RenderConfig, SimulatorConfig
 from lgr_simulator.house import House
 
@@ -45,8 +43,6 @@ FAR_M = 60.0
 Far lies beyond any house so RGB shows whole rooms; depth past the sensor's range is no return."""
 FLOOR_THICKNESS_M = 0.02
 LINKS_PER_BODY = 250
-LIGHT_DIRECTION = (0.35, 0.5, 1.0)
-"""Bullet frame (z up): a light from above, slightly to one side, for both renderers."""
 
 
 @dataclass(frozen=True)
@@ -66,21 +62,6 @@ class Frame:
 def intrinsics_of(render: RenderConfig) -> Intrinsics:
     return Intrinsics.from_hfov(render.width, render.height, render.hfov_deg,
                                 depth_min_m=render.depth_min_m, depth_max_m=render.depth_max_m)
-
-
-def type_color(object_type: str) -> tuple[float, float, float]:
-    """A saturated colour that is the same for a type on every run and machine."""
-    h = zlib.crc32(object_type.encode())
-    hue = (h % 3600) / 3600
-    saturation = 0.55 + ((h >> 12) % 40) / 100
-    value = 0.5 + ((h >> 20) % 45) / 100
-    return colorsys.hsv_to_rgb(hue, saturation, value)
-
-
-def _structure_color(name: str, base: tuple[float, float, float], spread: float) -> tuple[float, float, float]:
-    """Walls and floors: muted colours from their material name, so they never look like objects."""
-    h = zlib.crc32(name.encode())
-    return tuple(min(1.0, max(0.0, c + spread * (((h >> (8 * i)) % 256) / 255 - 0.5))) for i, c in enumerate(base))
 
 
 _LIBC = ctypes.CDLL(None)
@@ -124,6 +105,9 @@ class World:
         with stdout_to_stderr():
             self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         self.renderer = self._load_renderer(config.render.renderer)
+        self.lighting = appearance.lighting(house.digest)
+        self.mesh_count = 0
+        """Objects drawn with a mesh (the others are boxes)."""
         self._lookup = self._build(config)
         w, h, render = config.render.width, config.render.height, config.render
         f = w / (2 * math.tan(math.radians(render.hfov_deg) / 2))
@@ -162,23 +146,41 @@ class World:
             shapes.append((shape, _to_bullet(*center_unity), _yaw_quaternion(yaw_deg)))
             instance_of_link.append(instance_id)
 
+        digest = self.house.digest
         for room in self.house.rooms:
-            color = _structure_color(room.id + room.room_type, (0.62, 0.55, 0.48), 0.2)
+            color = appearance.floor_color(digest, room.id, room.floor_material)
             for x0, x1, z0, z1 in planar.slabs(room.polygon):
                 # The floor's top face at y = 0 (EGL cannot draw meshes given as vertex lists).
                 box(((x0 + x1) / 2, -FLOOR_THICKNESS_M / 2, (z0 + z1) / 2),
                     (x1 - x0, FLOOR_THICKNESS_M, z1 - z0), 0.0, color, 0)
         thickness = config.wall_thickness_m
         for wall in self.house.walls:
-            rgb = wall.color or _structure_color(wall.material or wall.ids[0], (0.78, 0.77, 0.74), 0.12)
+            rgb = appearance.wall_color(digest, wall.ids[0], wall.color)
             a, b = np.array(wall.a), np.array(wall.b)
             v = (b - a) / wall.length_m
             yaw = math.degrees(math.atan2(v[0], v[1])) - 90.0  # the box's local x runs along the wall
             for s0, s1, y0, y1 in _wall_boxes(wall.length_m, wall.height_m, wall.holes):
                 mid = a + v * (s0 + s1) / 2
                 box((mid[0], (y0 + y1) / 2, mid[1]), (s1 - s0, y1 - y0, thickness), yaw, rgb, 0)
+        library = meshes.library(config.render.mesh_cache_dir) if config.render.meshes else None
         for obj in self.house.objects:
-            box(obj.position, obj.size, obj.yaw_deg, type_color(obj.object_type), obj.instance_id)
+            placement = library.placement(obj.object_type, obj.size,
+                                          meshes.instance_key(digest, obj.instance_id, "model")) if library else None
+            if placement is None:
+                box(obj.position, obj.size, obj.yaw_deg, appearance.box_color(digest, obj.instance_id), obj.instance_id)
+                continue
+            # One visual per material part, all in the object's link: the mask keeps its instance id.
+            parts = placement.mesh.parts
+            classes = [meshes.material_class(obj.object_type, p.material) for p in parts]
+            colors = appearance.part_colors(digest, obj.instance_id, classes)
+            turn = (0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)) if placement.turned else (0.0, 0.0, 0.0, 1.0)
+            shape = c.createVisualShapeArray(
+                shapeTypes=[pybullet.GEOM_MESH] * len(parts), fileNames=[p.path for p in parts],
+                meshScales=[list(placement.scale)] * len(parts), rgbaColors=[[*rgb, 1.0] for rgb in colors],
+                visualFramePositions=[[0, 0, 0]] * len(parts), visualFrameOrientations=[list(turn)] * len(parts))
+            shapes.append((shape, _to_bullet(*obj.position), _yaw_quaternion(obj.yaw_deg)))
+            instance_of_link.append(obj.instance_id)
+            self.mesh_count += 1
 
         # The mask packs (link index + 1) into the top 8 bits of a 32-bit value: a body holds at
         # most LINKS_PER_BODY links, so a big house is several bodies, each with its lookup row.
@@ -211,10 +213,12 @@ class World:
             _, _, rgba, depth_buffer, segmentation = self.client.getCameraImage(
                 render.width, render.height, view, self._projection,
                 renderer=pybullet.ER_BULLET_HARDWARE_OPENGL if self.renderer == "egl" else pybullet.ER_TINY_RENDERER,
-                flags=pybullet.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX, shadow=0, lightDirection=LIGHT_DIRECTION,
+                flags=pybullet.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX, shadow=0,
+                lightDirection=self.lighting.direction,
             )
         shape = (render.height, render.width)
-        rgb = np.asarray(rgba, dtype=np.uint8).reshape(*shape, 4)[:, :, :3].copy()
+        rgb = appearance.apply_gain(np.asarray(rgba, dtype=np.uint8).reshape(*shape, 4)[:, :, :3].copy(),
+                                    self.lighting.gain)
         # The depth buffer is non-linear in [0, 1]; this inverts the projection to z along the
         # axis (float32 keeps it to ~0.03 mm at 5 m).
         buffer = np.asarray(depth_buffer, dtype=np.float32).reshape(shape)
@@ -226,6 +230,10 @@ class World:
         body[foreign] = 0
         instances = self._lookup[body, link]
         instances[foreign] = 0
+        if render.rgb_noise_std > 0 or render.depth_noise > 0:
+            rng = appearance.seeded(self.house.digest, "noise", f"{x:.4f}", f"{z:.4f}", f"{heading_deg:.3f}")
+            rgb, depth = sensor.add_noise(rgb, depth, rng, render.rgb_noise_std, render.depth_noise,
+                                          render.depth_min_m, render.depth_max_m)
         return Frame(rgb, depth, instances, transform)
 
     def close(self) -> None:
