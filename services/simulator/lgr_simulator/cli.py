@@ -1,4 +1,4 @@
-"""`lgr simulator` runs the service; `lgr house check|generate|views` work on house files."""
+"""`lgr simulator` runs the service; `lgr house check|generate|views|coverage` work on house files."""
 
 from __future__ import annotations
 
@@ -43,13 +43,21 @@ def house_main(argv: list[str] | None = None) -> int:
     views.add_argument("--z", type=float, required=True)
     views.add_argument("--out", type=Path, required=True)
     views.add_argument("--renderer", choices=["auto", "egl", "tiny"], default="auto")
+    views.add_argument("--boxes", action="store_true", help="draw every object as its box (no meshes)")
+    views.add_argument("--sheet", type=Path, help="also write the 8 views as one labelled contact sheet (PNG): "
+                                                  "RGB, with depth and instance ids below")
+    coverage = commands.add_parser("coverage", help="share of object instances and of target instances drawn as "
+                                                    "meshes (the others are boxes)")
+    coverage.add_argument("files", type=Path, nargs="+")
     args = parser.parse_args(argv)
     try:
         if args.command == "check":
             return _check(args.file)
         if args.command == "generate":
             return _generate(args.seed, args.out)
-        return _views(args.file, args.x, args.z, args.out, args.renderer)
+        if args.command == "coverage":
+            return _coverage(args.files)
+        return _views(args.file, args.x, args.z, args.out, args.renderer, not args.boxes, args.sheet)
     except HouseError as exc:
         print(f"lgr house {args.command}: {exc}", file=sys.stderr)
         return 2
@@ -91,10 +99,33 @@ def _generate(seed: int, out: Path) -> int:
     return 0
 
 
-def _views(file: Path, x: float, z: float, out: Path, renderer: str) -> int:
+def _coverage(files: list[Path]) -> int:
+    from lgr_common.vocabulary import TARGET_TYPES
+
+    from lgr_simulator import meshes
+
+    library = meshes.library()
+    total = Counter()
+    for file in files:
+        house = parse_house(read_house_json(file), file.stem, str(file))
+        counts = meshes.coverage(house.objects, library, house.digest, TARGET_TYPES)
+        total.update(counts)
+        print(f"{file.stem:<28} meshes {counts['meshes']:>4}/{counts['instances']:<4} "
+              f"targets {counts['target_meshes']:>3}/{counts['targets']}")
+    share = total["meshes"] / max(total["instances"], 1)
+    target_share = total["target_meshes"] / max(total["targets"], 1)
+    print(f"total: {total['meshes']}/{total['instances']} instances drawn as meshes ({share:.1%}), "
+          f"{total['target_meshes']}/{total['targets']} target instances ({target_share:.1%}) "
+          f"over {len(files)} houses")
+    return 0
+
+
+def _views(file: Path, x: float, z: float, out: Path, renderer: str, use_meshes: bool = True,
+           sheet: Path | None = None) -> int:
     from lgr_simulator.simulator import Simulator
 
-    simulator = Simulator("cli", SimulatorConfig(render=RenderConfig(renderer=renderer)))  # type: ignore[arg-type]
+    render = RenderConfig(renderer=renderer, meshes=use_meshes)  # type: ignore[arg-type]
+    simulator = Simulator("cli", SimulatorConfig(render=render))
     try:
         simulator.load_house(HouseRef(house_id=file.stem, path=str(file)))
         if not simulator.ground_truth.plan.is_free(x, z):
@@ -115,4 +146,11 @@ def _views(file: Path, x: float, z: float, out: Path, renderer: str) -> int:
     (out / "views.json").write_text(json.dumps({"house": str(file), "x": x, "z": z, "renderer": used,
                                                 "views": index}, indent=1), encoding="utf-8")
     print(f"wrote {len(index)} views from ({x}, {z}) to {out} (renderer {used})")
+    if sheet is not None:
+        from lgr_simulator.sheet import contact_sheet
+
+        sheet.parent.mkdir(parents=True, exist_ok=True)
+        contact_sheet(message, f"{file.stem} at ({x:g}, {z:g}), renderer {used}, "
+                               f"{'meshes' if use_meshes else 'boxes'}").save(sheet)
+        print(f"wrote the contact sheet {sheet}")
     return 0

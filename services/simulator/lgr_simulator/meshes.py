@@ -22,6 +22,7 @@ collision model and the bumper (analytic, from the boxes; see `plan.py`) are unc
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 import logging
 import os
@@ -166,8 +167,13 @@ class Placement:
 
     mesh: Mesh
     scale: tuple[float, float, float]
-    """pybullet meshScale (bullet axes x, y, z = Unity x, z, y)."""
+    """Per axis of the part files (bullet x, y, z = Unity x, z, y), applied before the turn."""
     turned: bool
+    """Turned 90 degrees about the vertical (bullet (x, y) -> (-y, x))."""
+
+    @property
+    def key(self) -> str:
+        return "-".join(f"{v:.5f}" for v in self.scale) + ("-t" if self.turned else "")
 
 
 def instance_key(digest: str, instance_id: int, purpose: str) -> int:
@@ -220,6 +226,27 @@ class MeshLibrary:
         _, _, turned, scale, mesh = close[key % len(close)]
         return Placement(mesh, scale, turned)
 
+    def fitted_files(self, placement: Placement) -> list[str]:
+        """The part files of a placement with its scale and turn baked in (written once).
+
+        pybullet's EGL renderer keeps a mesh file's geometry from its first use, scale included:
+        a second instance of the file at another scale would be drawn at the first one's size
+        (measured: a painting 7 % too wide). So each (model, scale, turn) gets its own files, and
+        pybullet always loads them at scale 1; the asset sizes are few, so the files are too."""
+        files = []
+        for index, part in enumerate(placement.mesh.parts):
+            base = Path(part.path)
+            fitted = base.parent / "fitted" / f"{base.stem}-{placement.key}.obj"
+            if not fitted.exists():
+                text = _fit_obj(base.read_text(encoding="utf-8"), placement.scale, placement.turned)
+                fitted.parent.mkdir(exist_ok=True)
+                handle, temporary = tempfile.mkstemp(prefix=fitted.name, dir=fitted.parent)
+                with os.fdopen(handle, "w", encoding="utf-8") as out:
+                    out.write(text)
+                os.replace(temporary, fitted)
+            files.append(str(fitted))
+        return files
+
     # -- conversion ------------------------------------------------------------------------------
     def _load(self, name: str) -> Mesh:
         source, item = name.split("/", 1)
@@ -227,11 +254,10 @@ class MeshLibrary:
             path = kit_dir() / f"{item}.glb"
             data = path.read_bytes()
         elif source == "gen":
-            from lgr_simulator import shapes
-
-            if item not in shapes.RECIPES:
-                raise KeyError(f"no recipe {item!r}")
-            data = Path(shapes.__file__).read_bytes() + item.encode()
+            # Keyed by the recipes' source, found without importing it (trimesh takes ~1 s to import).
+            spec = importlib.util.find_spec("lgr_simulator.shapes")
+            assert spec is not None and spec.origin
+            data = Path(spec.origin).read_bytes() + item.encode()
         else:
             raise KeyError(f"unknown model source {source!r}")
         folder = self.cache_dir / f"{source}-{item}-{hashlib.sha256(data).hexdigest()[:16]}-v{CONVERTER_VERSION}"
@@ -285,6 +311,8 @@ def _kit_parts(path: Path) -> list[_RawPart]:
 def _generated_parts(recipe: str) -> list[_RawPart]:
     from lgr_simulator import shapes
 
+    if recipe not in shapes.RECIPES:
+        raise KeyError(f"no recipe {recipe!r}")
     parts = []
     for mesh, material, smooth in shapes.RECIPES[recipe]():
         if mesh.is_watertight:
@@ -337,6 +365,26 @@ def _obj_text(vertices: np.ndarray, faces: np.ndarray, smooth: bool) -> str:
     else:
         lines += [f"vn {x:.4f} {y:.4f} {z:.4f}" for x, y, z in face_normals]
         lines += [f"f {a}//{n} {b}//{n} {c}//{n}" for n, (a, b, c) in enumerate(faces + 1, start=1)]
+    return "\n".join(lines) + "\n"
+
+
+def _fit_obj(text: str, scale: tuple[float, float, float], turned: bool) -> str:
+    """Scale an OBJ's vertices per axis (normals by the inverse), then turn it 90 degrees."""
+    s = np.array(scale)
+    lines = []
+    for line in text.splitlines():
+        if line.startswith("v ") or line.startswith("vn "):
+            tag, *values = line.split()
+            v = np.array([float(x) for x in values])
+            if tag == "v":
+                v = v * s
+            else:
+                v = v / s
+                v = v / max(float(np.linalg.norm(v)), 1e-12)
+            if turned:
+                v = np.array([-v[1], v[0], v[2]])
+            line = f"{tag} {v[0]:.5f} {v[1]:.5f} {v[2]:.5f}"
+        lines.append(line)
     return "\n".join(lines) + "\n"
 
 

@@ -173,11 +173,9 @@ class World:
             parts = placement.mesh.parts
             classes = [meshes.material_class(obj.object_type, p.material) for p in parts]
             colors = appearance.part_colors(digest, obj.instance_id, classes)
-            turn = (0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)) if placement.turned else (0.0, 0.0, 0.0, 1.0)
             shape = c.createVisualShapeArray(
-                shapeTypes=[pybullet.GEOM_MESH] * len(parts), fileNames=[p.path for p in parts],
-                meshScales=[list(placement.scale)] * len(parts), rgbaColors=[[*rgb, 1.0] for rgb in colors],
-                visualFramePositions=[[0, 0, 0]] * len(parts), visualFrameOrientations=[list(turn)] * len(parts))
+                shapeTypes=[pybullet.GEOM_MESH] * len(parts), fileNames=library.fitted_files(placement),
+                rgbaColors=[[*rgb, 1.0] for rgb in colors])
             shapes.append((shape, _to_bullet(*obj.position), _yaw_quaternion(obj.yaw_deg)))
             instance_of_link.append(obj.instance_id)
             self.mesh_count += 1
