@@ -3,6 +3,9 @@
 - views per second of an 8-view capture with EGL (render, decode, encode into a ViewsMessage),
   beside the tiny renderer as peer; of rendering alone; and views per CPU-second (EGL's llvmpipe
   renders on every core, so on a loaded machine wall time understates it);
+- the same with furniture meshes (the default) against every object drawn as its box, per
+  renderer, all four timed alternately in one run; the share of instances drawn as meshes; the
+  first load of the house with an empty mesh cache (conversion) and with a warm one;
 - the bumper: milliseconds per metre driven with the exact swept disc, beside pybullet stepping
   a cylinder through the same obstacles (2 cm steps, getClosestPoints) as peer;
 - ground truth for a house and one sampled episode (no peer: simulator-internal).
@@ -12,6 +15,7 @@ from __future__ import annotations
 
 import math
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -33,12 +37,15 @@ REF = HouseRef(house_id="procthor_4room_mq1", path=str(HOUSE))
 VIEWPOINTS = 4
 
 
+VARIANTS = {"egl": RenderConfig(renderer="egl"), "tiny": RenderConfig(renderer="tiny"),
+            "egl_boxes": RenderConfig(renderer="egl", meshes=False), "tiny_boxes": RenderConfig(renderer="tiny", meshes=False)}
+
+
 def capture_rates(repeat: int = 8) -> dict[str, tuple[float, ...]]:
-    """{renderer: (capture views/s, render-only views/s, capture views per CPU-second of the
-    process, all its threads)} for EGL and tiny, timed alternately
-    (one EGL capture, one tiny capture, ...) so both see the same load on a shared machine."""
-    sims = {name: Simulator(f"bench-{name}", SimulatorConfig(render=RenderConfig(renderer=name)))
-            for name in ("egl", "tiny")}
+    """{variant: (capture views/s, render-only views/s, capture views per CPU-second of the
+    process, all its threads)} for EGL and tiny, with meshes and with boxes, timed alternately
+    (one capture of each in turn, ...) so all see the same load on a shared machine."""
+    sims = {name: Simulator(f"bench-{name}", SimulatorConfig(render=render)) for name, render in VARIANTS.items()}
     try:
         starts = [e.start for e in sims["tiny"].episodes(EpisodesQuery(house=REF, count=VIEWPOINTS, seed=0)).episodes]
         samples: dict[tuple[str, str], list[float]] = {(n, k): [] for n in sims for k in ("capture", "render", "cpu")}
@@ -65,6 +72,22 @@ def capture_rates(repeat: int = 8) -> dict[str, tuple[float, ...]]:
     finally:
         for sim in sims.values():
             sim.close()
+
+
+def first_load_s() -> tuple[float, float]:
+    """Seconds to build the house's world with an empty mesh cache (import of the converter and
+    conversion of every model it needs included) and again with that cache warm."""
+    with tempfile.TemporaryDirectory() as cache:
+        times = []
+        for _ in range(2):
+            sim = Simulator("bench-load", SimulatorConfig(render=RenderConfig(mesh_cache_dir=cache)))
+            try:
+                t0 = time.perf_counter()
+                sim.load_house(REF)
+                times.append(time.perf_counter() - t0)
+            finally:
+                sim.close()
+    return times[0], times[1]
 
 
 def bumper_ms_per_m(sim: Simulator, segments: list[tuple[tuple[float, float], tuple[float, float]]]) -> tuple[float, list[float]]:
@@ -127,6 +150,25 @@ def main() -> None:
     # CPU time is what the machine pays whatever the other processes do: the fair cost under load.
     emit("sim_capture_views_per_cpu_s", rates["egl"][2], "views/cpu-s", "pybullet tiny renderer (same capture)",
          rates["tiny"][2], house=HOUSE.name)
+    for renderer in ("egl", "tiny"):
+        emit(f"sim_capture_views_per_s_meshes_{renderer}", rates[renderer][0], "views/s",
+             f"every object a box ({renderer}, same run)", rates[f"{renderer}_boxes"][0], house=HOUSE.name,
+             render_only_views_per_s=round(rates[renderer][1], 2),
+             boxes_render_only_views_per_s=round(rates[f"{renderer}_boxes"][1], 2))
+    from lgr_common.vocabulary import TARGET_TYPES
+    from lgr_simulator import meshes
+
+    counts = {"instances": 0, "meshes": 0, "targets": 0, "target_meshes": 0}
+    houses = sorted(HOUSE.parent.glob("*.json"))
+    for file in houses:
+        house = parse_house(read_house_json(file), file.stem)
+        for key, value in meshes.coverage(house.objects, meshes.library(), house.digest, TARGET_TYPES).items():
+            counts[key] += value
+    emit("sim_mesh_coverage", counts["meshes"] / counts["instances"], "share of instances", houses=len(houses),
+         instances=counts["instances"], target_share=round(counts["target_meshes"] / counts["targets"], 4),
+         targets=counts["targets"])
+    cold, warm = first_load_s()
+    emit("sim_house_first_load_s", cold, "s", "the same with the mesh cache warm", warm, house=HOUSE.name)
 
     truth_ms = median_ms(lambda: GroundTruth(parse_house(read_house_json(HOUSE), "bench"), SimulatorConfig()), repeat=5, warmup=1)
     emit("sim_ground_truth_ms", truth_ms, "ms", house=HOUSE.name)

@@ -37,7 +37,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-CONVERTER_VERSION = "1"
+CONVERTER_VERSION = "2"
 """Part of every cache key: bump it when the conversion changes."""
 DISTORTION_SLACK = 0.25
 """Candidates within this much log-distortion of the best one are drawn from."""
@@ -117,6 +117,8 @@ TURNABLE = frozenset({"kit/table", "kit/tableCloth", "kit/tableCross", "kit/tabl
                       "kit/pillow", "kit/pillowBlue", "kit/pillowLong", "kit/pillowBlueLong"}
                      | {m for models in MODELS.values() for m in models if m.startswith("gen/")} - {"gen/painting"})
 """Models with no front (or none that matters) that may turn 90 degrees to fit their box better."""
+LIE_FLAT = frozenset({"kit/pillow", "kit/pillowBlue", "kit/pillowLong", "kit/pillowBlueLong"})
+"""Kit models standing upright that ProcTHOR's assets lay down (its pillow boxes are flat)."""
 
 
 # -- material classes of the kit's parts --------------------------------------------------------
@@ -263,7 +265,7 @@ class MeshLibrary:
         folder = self.cache_dir / f"{source}-{item}-{hashlib.sha256(data).hexdigest()[:16]}-v{CONVERTER_VERSION}"
         meta = folder / "mesh.json"
         if not meta.exists():
-            parts = _kit_parts(path) if source == "kit" else _generated_parts(item)
+            parts = _kit_parts(path, name in LIE_FLAT) if source == "kit" else _generated_parts(item)
             _write(folder, parts)
         info = json.loads(meta.read_text(encoding="utf-8"))
         return Mesh(name, tuple(MeshPart(str(folder / p["file"]), p["material"], tuple(p["color"]))
@@ -287,7 +289,7 @@ _RawPart = tuple[np.ndarray, np.ndarray, str, tuple[float, float, float], bool]
 """(vertices in the kit frame, faces, material, colour, smooth)."""
 
 
-def _kit_parts(path: Path) -> list[_RawPart]:
+def _kit_parts(path: Path, lie_flat: bool = False) -> list[_RawPart]:
     import trimesh
 
     scene = trimesh.load(str(path), force="scene")
@@ -303,7 +305,10 @@ def _kit_parts(path: Path) -> list[_RawPart]:
     parts = []
     for name, geometries in groups.items():
         merged = trimesh.util.concatenate(geometries)
-        parts.append((np.asarray(merged.vertices, dtype=np.float64), np.asarray(merged.faces), name,
+        vertices = np.asarray(merged.vertices, dtype=np.float64)
+        if lie_flat:  # 90 degrees about x: its thin axis (z) becomes the height, its top faces +z
+            vertices = np.column_stack([vertices[:, 0], -vertices[:, 2], vertices[:, 1]])
+        parts.append((vertices, np.asarray(merged.faces), name,
                       colors.get(name, (0.8, 0.8, 0.8)), False))
     return parts
 
