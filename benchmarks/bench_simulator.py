@@ -154,7 +154,8 @@ def main() -> None:
         emit(f"sim_capture_views_per_s_meshes_{renderer}", rates[renderer][0], "views/s",
              f"every object a box ({renderer}, same run)", rates[f"{renderer}_boxes"][0], house=HOUSE.name,
              render_only_views_per_s=round(rates[renderer][1], 2),
-             boxes_render_only_views_per_s=round(rates[f"{renderer}_boxes"][1], 2))
+             boxes_render_only_views_per_s=round(rates[f"{renderer}_boxes"][1], 2),
+             views_per_cpu_s=round(rates[renderer][2], 2), boxes_views_per_cpu_s=round(rates[f"{renderer}_boxes"][2], 2))
     from lgr_common.vocabulary import TARGET_TYPES
     from lgr_simulator import meshes
 

@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lgr_simulator.appearance import PALETTES
+
 log = logging.getLogger(__name__)
 
 CONVERTER_VERSION = "2"
@@ -141,8 +143,14 @@ _TYPE_CLASS = {
 
 
 def material_class(object_type: str, material: str) -> str:
-    """The palette class of a kit part, from its material name (Blender suffix stripped)."""
-    return _TYPE_CLASS.get(object_type, {}).get(material) or _KIT_CLASS.get(material, "plastic")
+    """The palette class of a part: a kit part's from its material name (Blender suffix
+    stripped), a generated part's is its material already."""
+    override = _TYPE_CLASS.get(object_type, {}).get(material)
+    if override:
+        return override
+    if material in PALETTES:
+        return material
+    return _KIT_CLASS.get(material, "plastic")
 
 
 @dataclass(frozen=True)
