@@ -121,11 +121,36 @@ def test_every_target_type_renders_as_a_mesh_for_every_asset_of_it(object_type):
     for n, size in enumerate(sizes):
         placement = library.placement(object_type, size, n)
         assert placement is not None and placement.mesh.parts
-        turned = placement.turned
         ex, ey, ez = placement.mesh.extent
-        sx, sy, sz = placement.scale  # bullet axes: x, z(unity), y(unity)
-        fitted = (sy * ex, sz * ey, sx * ez) if turned else (sx * ex, sz * ey, sy * ez)
+        sx, sy, sz = placement.scale  # the part files' axes: Unity x, z, y
+        fitted = (sy * ez, sz * ey, sx * ex) if placement.turned else (sx * ex, sz * ey, sy * ez)
         assert np.allclose(fitted, size, rtol=1e-6)
+
+
+def _bounds(files: list[str]) -> np.ndarray:
+    vertices = np.array([[float(v) for v in line.split()[1:]] for f in files
+                         for line in open(f, encoding="utf-8") if line.startswith("v ")])
+    return vertices.max(axis=0) - vertices.min(axis=0)
+
+
+@pytest.mark.parametrize("size", [(1.6, 0.75, 0.9), (0.9, 0.75, 1.6)])
+def test_the_fitted_files_have_exactly_the_asset_box_turned_or_not(tmp_path, size):
+    library = meshes.MeshLibrary(tmp_path)
+    placement = library.placement("DiningTable", size, 0)
+    assert placement is not None
+    # a table long along z turns the (long along x) kit tables rather than stretching them
+    assert placement.turned == (size[2] > size[0])
+    extent = _bounds(library.fitted_files(placement))  # bullet axes: Unity x, z, y
+    assert np.allclose(extent, (size[0], size[2], size[1]), atol=2e-5)
+
+
+def test_settings_reach_the_render_config():
+    from lgr_simulator.settings import SimulatorSettings
+
+    render = SimulatorSettings(sim_meshes=False, sim_rgb_noise=2.0, sim_depth_noise=0.002,
+                               sim_mesh_cache="/tmp/x").config().render
+    assert (render.meshes, render.rgb_noise_std, render.depth_noise, render.mesh_cache_dir) == (False, 2.0, 0.002, "/tmp/x")
+    assert SimulatorSettings().config().render.meshes is True
 
 
 def test_coverage_of_the_example_houses_meets_the_goals(capsys):
