@@ -6,8 +6,8 @@ frame into bullet's right-handed one, so a camera built from `lgr_common.geometr
 renders exactly what that transform says (x right, y down, z forward in the image).
 
 The whole house is one multibody (a few for big houses) whose links are the wall pieces, the
-floors and one link per object (its mesh or its box): one draw list instead of hundreds of bodies (measured about 1.7x
-faster with EGL on the 4-room house). Segmentation reads (body, link index + 1) from the mask
+floors and one link per object (its mesh or its box): one draw list instead of hundreds of
+bodies (measured about 1.7x faster with EGL on the 4-room house). Segmentation reads (body, link index + 1) from the mask
 and maps it to instance ids.
 """
 
