@@ -38,7 +38,8 @@ VIEWPOINTS = 4
 
 
 VARIANTS = {"egl": RenderConfig(renderer="egl"), "tiny": RenderConfig(renderer="tiny"),
-            "egl_boxes": RenderConfig(renderer="egl", meshes=False), "tiny_boxes": RenderConfig(renderer="tiny", meshes=False)}
+            "egl_boxes": RenderConfig(renderer="egl", meshes=False),
+            "tiny_boxes": RenderConfig(renderer="tiny", meshes=False)}
 
 
 def capture_rates(repeat: int = 8) -> dict[str, tuple[float, ...]]:
@@ -155,7 +156,8 @@ def main() -> None:
              f"every object a box ({renderer}, same run)", rates[f"{renderer}_boxes"][0], house=HOUSE.name,
              render_only_views_per_s=round(rates[renderer][1], 2),
              boxes_render_only_views_per_s=round(rates[f"{renderer}_boxes"][1], 2),
-             views_per_cpu_s=round(rates[renderer][2], 2), boxes_views_per_cpu_s=round(rates[f"{renderer}_boxes"][2], 2))
+             views_per_cpu_s=round(rates[renderer][2], 2),
+             boxes_views_per_cpu_s=round(rates[f"{renderer}_boxes"][2], 2))
     from lgr_common.vocabulary import TARGET_TYPES
     from lgr_simulator import meshes
 

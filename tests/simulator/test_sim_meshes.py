@@ -149,7 +149,8 @@ def test_settings_reach_the_render_config():
 
     render = SimulatorSettings(sim_meshes=False, sim_rgb_noise=2.0, sim_depth_noise=0.002,
                                sim_mesh_cache="/tmp/x").config().render
-    assert (render.meshes, render.rgb_noise_std, render.depth_noise, render.mesh_cache_dir) == (False, 2.0, 0.002, "/tmp/x")
+    assert (render.meshes, render.rgb_noise_std, render.depth_noise) == (False, 2.0, 0.002)
+    assert render.mesh_cache_dir == "/tmp/x"
     assert SimulatorSettings().config().render.meshes is True
 
 

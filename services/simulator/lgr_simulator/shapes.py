@@ -68,7 +68,8 @@ def soap_bottle() -> list[Part]:
 
 def spray_bottle() -> list[Part]:
     body = _lathe([(0, 0), (0.35, 0), (0.37, 0.06), (0.37, 0.58), (0.16, 0.66), (0, 0.66)])
-    head = [_cylinder(0.16, 0.64, 0.78), _box((0.18, 0.16, 0.42), (0, 0.84, 0.12)), _box((0.07, 0.2, 0.06), (0, 0.68, 0.22))]
+    head = [_cylinder(0.16, 0.64, 0.78), _box((0.18, 0.16, 0.42), (0, 0.84, 0.12)),
+            _box((0.07, 0.2, 0.06), (0, 0.68, 0.22))]
     return [(body, "plastic", True), (trimesh.util.concatenate(head), "cap", False)]
 
 
@@ -109,7 +110,8 @@ def cup() -> list[Part]:
 
 
 def egg() -> list[Part]:
-    profile = [(0.5 * math.sin(t) * (1 - 0.12 * math.cos(t)), 0.5 - 0.5 * math.cos(t)) for t in np.linspace(0, math.pi, 14)]
+    profile = [(0.5 * math.sin(t) * (1 - 0.12 * math.cos(t)), 0.5 - 0.5 * math.cos(t))
+               for t in np.linspace(0, math.pi, 14)]
     return [(_lathe(profile), "egg", True)]
 
 
@@ -130,7 +132,8 @@ def potato() -> list[Part]:
 
 
 def lettuce() -> list[Part]:
-    leaves = [_sphere(0.45, (0, 0.45, 0), (1.0, 0.9, 1.0)), _sphere(0.3, (0.2, 0.55, 0.1)), _sphere(0.3, (-0.2, 0.5, -0.1))]
+    leaves = [_sphere(0.45, (0, 0.45, 0), (1.0, 0.9, 1.0)), _sphere(0.3, (0.2, 0.55, 0.1)),
+              _sphere(0.3, (-0.2, 0.5, -0.1))]
     return [(trimesh.util.concatenate(leaves), "plant", True)]
 
 
@@ -258,7 +261,8 @@ def sponge() -> list[Part]:
 
 def book() -> list[Part]:
     """A book lying flat: hard covers round a block of pages, the spine at -x."""
-    covers = [_box((1.0, 0.12, 1.0), (0, 0.06, 0)), _box((1.0, 0.12, 1.0), (0, 0.94, 0)), _box((0.08, 1.0, 1.0), (-0.46, 0.5, 0))]
+    covers = [_box((1.0, 0.12, 1.0), (0, 0.06, 0)), _box((1.0, 0.12, 1.0), (0, 0.94, 0)),
+              _box((0.08, 1.0, 1.0), (-0.46, 0.5, 0))]
     pages = _box((0.9, 0.76, 0.94), (0.03, 0.5, 0))
     return [(trimesh.util.concatenate(covers), "cover", False), (pages, "paper", False)]
 
@@ -277,7 +281,8 @@ def painting() -> list[Part]:
     blocks_a = [_box((0.35, 0.3, 0.1), (-0.15, 0.15, 0.1)), _box((0.2, 0.45, 0.1), (0.25, -0.1, 0.1))]
     blocks_b = [_box((0.5, 0.15, 0.1), (0.0, -0.25, 0.11)), _box((0.15, 0.15, 0.1), (0.2, 0.25, 0.11))]
     return [(trimesh.util.concatenate(frame), "frame", False), (canvas, "canvas", False),
-            (trimesh.util.concatenate(blocks_a), "paint", False), (trimesh.util.concatenate(blocks_b), "paint_2", False)]
+            (trimesh.util.concatenate(blocks_a), "paint", False),
+            (trimesh.util.concatenate(blocks_b), "paint_2", False)]
 
 
 def watch() -> list[Part]:
@@ -339,7 +344,8 @@ RECIPES: dict[str, Callable[[], list[Part]]] = {
     "toilet_paper": roll("cardboard"), "paper_towel": roll("cardboard"), "plunger": plunger,
     "garbage_bag": garbage_bag, "pan": pan, "kettle": kettle, "disc": disc, "dog_bed": dog_bed, "statue": statue,
     "hamper": hamper, "bat": bat, "pen": pen, "pencil": pencil, "phone": phone, "remote": remote, "card": card,
-    "newspaper": newspaper, "book": book, "tissue_box": tissue_box, "sponge": sponge, "cloth": cloth, "painting": painting,
+    "newspaper": newspaper, "book": book, "tissue_box": tissue_box, "sponge": sponge, "cloth": cloth,
+    "painting": painting,
     "watch": watch, "key_chain": key_chain, "spoon": utensil("bowl"), "knife": utensil("blade"),
     "turner": utensil("flat"), "racket": racket, "faucet": faucet, "alarm_clock": alarm_clock,
 }

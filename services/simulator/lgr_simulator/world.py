@@ -7,8 +7,8 @@ renders exactly what that transform says (x right, y down, z forward in the imag
 
 The whole house is one multibody (a few for big houses) whose links are the wall pieces, the
 floors and one link per object (its mesh or its box): one draw list instead of hundreds of
-bodies (measured about 1.7x faster with EGL on the 4-room house). Segmentation reads (body, link index + 1) from the mask
-and maps it to instance ids.
+bodies (measured about 1.7x faster with EGL on the 4-room house). Segmentation reads (body, link
+index + 1) from the mask and maps it to instance ids.
 """
 
 from __future__ import annotations
