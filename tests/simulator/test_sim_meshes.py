@@ -204,6 +204,7 @@ def test_a_missing_model_falls_back_to_a_box(tmp_path, monkeypatch):
     monkeypatch.setitem(meshes.MODELS, "Toilet", ("kit/noSuchToilet",))
     assert library.placement("Toilet", (0.5, 0.8, 0.7), 0) is None
     assert library.placement("Bed", (1.6, 0.9, 2.1), 0) is not None
+    assert library.failures == 1
 
 
 def test_walls_and_floors_follow_the_house_materials():

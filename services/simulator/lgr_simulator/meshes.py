@@ -199,6 +199,12 @@ class MeshLibrary:
         self._lock = threading.Lock()
         self._meshes: dict[str, Mesh | None] = {}
 
+    @property
+    def failures(self) -> int:
+        """Models that could not be converted or read (their types are drawn as boxes)."""
+        with self._lock:
+            return sum(mesh is None for mesh in self._meshes.values())
+
     def mesh(self, name: str) -> Mesh | None:
         """The converted model, None when it cannot be (logged once)."""
         with self._lock:

@@ -29,6 +29,7 @@ from lgr_common.messages import (
 )
 from lgr_common.service import ServiceContext
 
+from lgr_simulator import meshes
 from lgr_simulator.config import SimulatorConfig
 from lgr_simulator.settings import SimulatorSettings
 from lgr_simulator.simulator import Simulator
@@ -99,6 +100,8 @@ class SimulatorService:
             return result, simulator.pose_message() if result.ok else None
 
         result, pose = await self._timed("reset", key, reset)
+        if self.config.render.meshes:
+            self.ctx.counters.set("sim_mesh_failures", meshes.library(self.config.render.mesh_cache_dir).failures)
         if pose is not None:
             self.ctx.bus.publish(keys.pose(pose.robot_id), pose)
         return result
