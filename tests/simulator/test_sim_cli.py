@@ -1,4 +1,4 @@
-"""`lgr house check|generate|views` through the `lgr` command's dispatch."""
+"""`lgr house check|generate|views|coverage` through the `lgr` command's dispatch."""
 
 from __future__ import annotations
 
@@ -63,3 +63,25 @@ def test_views_writes_rgb_depth_and_instances_for_eight_headings(capsys, tmp_pat
     rgb = np.asarray(Image.open(tmp_path / "view2_h090_rgb.png"))
     assert depth.dtype == np.uint16 and rgb.shape == (240, 320, 3)
     assert 100 <= depth[depth > 0].min() and depth.max() <= 5000
+
+
+def test_views_sheet_holds_each_views_rgb_with_its_depth_and_instances_below(capsys, tmp_path):
+    sheet = tmp_path / "sheet.png"
+    code, out, _ = run(capsys, "house", "views", str(BIG_HOUSE), "--x", "7.75", "--z", "9.75",
+                       "--out", str(tmp_path / "views"), "--sheet", str(sheet))
+    assert code in (None, 0) and "contact sheet" in out
+    image = np.asarray(Image.open(sheet).convert("RGB"))
+    label, h, w = 16, 240, 320
+    assert image.shape == (label + 2 * (label + h + h // 2), 4 * w, 3)
+    # view 7 (second row, last column): its RGB tile is the view's own RGB file
+    top = label + (label + h + h // 2) + label
+    rgb7 = np.asarray(Image.open(tmp_path / "views" / "view7_h315_rgb.png").convert("RGB"))
+    assert np.array_equal(image[top:top + h, 3 * w:4 * w], rgb7)
+    ids7 = image[top + h:top + h + h // 2, 3 * w + w // 2:4 * w]
+    assert len(np.unique(ids7.reshape(-1, 3), axis=0)) > 5  # several objects in distinct colours
+
+
+def test_coverage_counts_instances_and_targets_drawn_as_meshes(capsys):
+    code, out, _ = run(capsys, "house", "coverage", str(BIG_HOUSE))
+    assert code in (None, 0)
+    assert "procthor_4room_mq1" in out and "targets  22/22" in out and out.strip().endswith("over 1 houses")
