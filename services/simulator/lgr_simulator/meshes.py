@@ -22,6 +22,7 @@ collision model and the bumper (analytic, from the boxes; see `plan.py`) are unc
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import importlib.util
 import json
 import logging
@@ -270,10 +271,11 @@ class MeshLibrary:
             path = kit_dir() / f"{item}.glb"
             data = path.read_bytes()
         elif source == "gen":
-            # Keyed by the recipes' source, found without importing it (trimesh takes ~1 s to import).
+            # Keyed by the recipes' source and the trimesh that builds them, found without importing
+            # either (trimesh takes ~1.7 s to import).
             spec = importlib.util.find_spec("lgr_simulator.shapes")
             assert spec is not None and spec.origin
-            data = Path(spec.origin).read_bytes() + item.encode()
+            data = Path(spec.origin).read_bytes() + item.encode() + importlib.metadata.version("trimesh").encode()
         else:
             raise KeyError(f"unknown model source {source!r}")
         folder = self.cache_dir / f"{source}-{item}-{hashlib.sha256(data).hexdigest()[:16]}-v{CONVERTER_VERSION}"
