@@ -6,6 +6,8 @@ import sys
 from collections.abc import Callable
 from importlib.metadata import entry_points
 
+from lgr_common.errors import SettingsError
+
 from lgr_cli import __version__
 
 BUILTINS: dict[str, tuple[str, str]] = {
@@ -48,12 +50,17 @@ def main(argv: list[str] | None = None) -> None:
     if " ".join(argv[:2]) in BUILTINS:
         command, rest = " ".join(argv[:2]), argv[2:]
     if command in BUILTINS:
-        result = _load(BUILTINS[command][0])(rest)
+        run = _load(BUILTINS[command][0])
     else:
         ep = _registered().get(command)
         if ep is None:
             print(f"lgr: unknown command {command!r}\n\n{_usage()}", file=sys.stderr)
             sys.exit(2)
-        result = ep.load()(rest)  # type: ignore[attr-defined]
+        run = ep.load()  # type: ignore[attr-defined]
+    try:
+        result = run(rest)
+    except SettingsError as exc:  # a wrong LGR_* setting: one line, before any work started
+        print(f"lgr {command}: invalid setting {exc.message}", file=sys.stderr)
+        sys.exit(2)
     if isinstance(result, int):
         sys.exit(result)

@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print the heartbeats as JSON")
     args = parser.parse_args(argv)
     services = tuple(args.service or keys.SERVICES)
-    seen = asyncio.run(collect(LgrSettings(), args.wait, services, socket.gethostname() if args.here else None))
+    seen = asyncio.run(collect(LgrSettings.load(), args.wait, services, socket.gethostname() if args.here else None))
     now = time.time()
     if args.json:
         print(json.dumps({s: (seen[s].model_dump() if s in seen else None) for s in services}, indent=2))

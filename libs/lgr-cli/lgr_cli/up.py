@@ -18,6 +18,7 @@ from urllib.parse import urlsplit
 from lgr_common.keys import SERVICES
 from lgr_common.settings import DEFAULT_RANKER_URL
 
+from lgr_cli.configuration import load_service_settings
 from lgr_cli.supervisor import ProcessSpec, Supervisor
 
 
@@ -52,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     unknown = sorted(set(services) - set(SERVICES))
     if unknown:
         parser.error(f"unknown services {unknown}; choose from {list(SERVICES)}")
+    load_service_settings(services)  # a wrong setting stops here, before any service starts
     workers = args.ranker_workers if args.ranker_workers is not None else (1 if os.environ.get("LGR_REDIS_URL") else 0)
     supervisor = Supervisor(specs(services, workers))
 

@@ -2,6 +2,7 @@
 
     LgrError                      base; `.info()` gives the ErrorInfo that travels on the wire
     ├── ContractError             a message or request failed validation (also: bad framing)
+    ├── SettingsError             a wrong `LGR_*` setting: one line naming the variable, its value, what is accepted
     ├── HouseError                a malformed house file: file, JSON path and what is wrong
     ├── PlanningError             A* found no plan
     │   ├── StartOccupied
@@ -61,6 +62,18 @@ class LgrError(Exception):
 
 class ContractError(LgrError):
     code = ErrorCode.INVALID_MESSAGE
+
+
+class SettingsError(LgrError, ValueError):
+    """A process's configuration is wrong; the message is one line naming each wrong variable, its
+    value and what is accepted (`LgrSettings.load` raises it, `lgr` prints it and exits 2).
+    `.problems` holds one entry per wrong variable."""
+
+    code = ErrorCode.INTERNAL
+
+    def __init__(self, problems: list[str]) -> None:
+        super().__init__("; ".join(problems))
+        self.problems = list(problems)
 
 
 class HouseError(LgrError):

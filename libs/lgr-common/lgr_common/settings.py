@@ -8,14 +8,25 @@ Local defaults (no Docker, no router): every service listens on its own loopback
 others; any other process (`lgr status`, `lgr eval`) listens on a random loopback port and
 connects to all five. `LGR_ZENOH_LISTEN` and `LGR_ZENOH_CONNECT` replace those defaults (for
 example `tcp/10.0.0.5:7447` to reach a router).
+
+A wrong setting is found before any work starts: every entry point reads its settings with
+`SomeSettings.load()`, which validates the whole configuration (each field, then `check()`, where
+a service builds its core's config) and raises `SettingsError` with one line naming each wrong
+variable, its value and what is accepted; `lgr` prints that line and exits 2. A field whose
+value is a name from a registry known only at run time (a plugin, a preset) uses `one_of`.
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+import re
+from collections.abc import Callable, Iterable
+from typing import Annotated, Any, Literal, TypeVar
 
-from pydantic import Field, field_validator
+from pydantic import AfterValidator, Field, ValidationError, field_validator, model_validator
+from pydantic_core import PydanticCustomError
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+from lgr_common.errors import SettingsError
 
 LOCAL_ZENOH_OFFSETS: dict[str, int] = {"simulator": 0, "perception": 1, "mapper": 2, "ranker": 3, "navigator": 4}
 DEFAULT_ZENOH_BASE_PORT = 7451
@@ -24,6 +35,25 @@ DEFAULT_RANKER_URL = f"http://127.0.0.1:{LOCAL_RANKER_PORT}"
 """Where clients find the ranker API in local mode (`LGR_RANKER_URL`); `lgr up` serves it there."""
 
 CsvList = Annotated[list[str], NoDecode]
+S = TypeVar("S", bound="LgrSettings")
+
+
+def one_of(names: Callable[[], Iterable[str]]) -> AfterValidator:
+    """A field whose value must be one of `names()`, asked when it is validated (registered
+    plugins, presets), so the error lists what is accepted on this installation."""
+
+    def check(value: str) -> str:
+        accepted = sorted(names())
+        if value not in accepted:
+            raise PydanticCustomError("one_of", "accepted values: {accepted}", {"accepted": ", ".join(accepted)})
+        return value
+
+    return AfterValidator(check)
+
+
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+ZENOH_ENDPOINT = r"^[a-z][a-z0-9\-]*/\S+$"
+"""`<protocol>/<address>`, as Zenoh writes endpoints: `tcp/127.0.0.1:7447`, `tls/host:7447`."""
 
 
 def _split_csv(value: Any) -> Any:
@@ -49,7 +79,7 @@ class LgrSettings(BaseSettings):
     zenoh_base_port: Annotated[int, Field(ge=1, le=65530)] = DEFAULT_ZENOH_BASE_PORT
     redis_url: str | None = None
     """Unset: in-memory (the embedded default)."""
-    log_level: str = "INFO"
+    log_level: Annotated[str, one_of(lambda: LOG_LEVELS)] = "INFO"
     log_format: Literal["text", "json"] = "text"
     heartbeat_s: Annotated[float, Field(gt=0)] = 1.0
 
@@ -58,10 +88,56 @@ class LgrSettings(BaseSettings):
     def _csv(cls, value: Any) -> Any:
         return _split_csv(value)
 
+    @field_validator("zenoh_listen", "zenoh_connect")
+    @classmethod
+    def _endpoints(cls, value: list[str]) -> list[str]:
+        for endpoint in value:
+            if not re.match(ZENOH_ENDPOINT, endpoint):
+                raise PydanticCustomError("zenoh_endpoint", "'{endpoint}' is no endpoint (accepted values: "
+                                          "PROTOCOL/ADDRESS, comma-separated: tcp/127.0.0.1:7447)", {"endpoint": endpoint})
+        return value
+
     @field_validator("redis_url", mode="before")
     @classmethod
     def _empty_is_none(cls, value: Any) -> Any:
         return None if value == "" else value
+
+    @field_validator("redis_url")
+    @classmethod
+    def _redis_scheme(cls, value: str | None) -> str | None:
+        if value is not None and not re.match(r"^(redis|rediss|unix)://", value):
+            raise PydanticCustomError("redis_url", "accepted values: redis://HOST:PORT/DB, rediss://HOST:PORT/DB, unix://PATH", {})
+        return value
+
+    @field_validator("log_level", mode="before")
+    @classmethod
+    def _upper(cls, value: Any) -> Any:
+        return value.upper() if isinstance(value, str) else value
+
+    def check(self) -> None:
+        """Validate what single fields cannot (a service builds its core's config here); raise
+        ValueError naming the parameter. Runs on every construction, after the fields."""
+
+    @model_validator(mode="after")
+    def _check_whole(self) -> LgrSettings:
+        self.check()
+        return self
+
+    @classmethod
+    def load(cls: type[S], **values: Any) -> S:
+        """These settings from the environment, validated whole; a wrong value raises
+        `SettingsError` with one line naming every wrong variable, its value and what is accepted."""
+        try:
+            return cls(**values)
+        except ValidationError as exc:
+            raise SettingsError(describe_invalid(cls, exc)) from None
+
+    def beside_endpoints(self, service: str | None) -> LgrSettings:
+        """A copy for a process whose service's own local port is taken: a free loopback port,
+        connected to all five local ports (its own kind's included)."""
+        ports = [self.zenoh_base_port + offset for offset in LOCAL_ZENOH_OFFSETS.values()]
+        return self.model_copy(update={"zenoh_listen": ["tcp/127.0.0.1:0"],
+                                       "zenoh_connect": self.zenoh_connect or [local_endpoint(p) for p in ports]})
 
     def zenoh_endpoints(self, service: str | None) -> tuple[list[str], list[str]]:
         """(listen, connect) for a process: the service's own local defaults unless set."""
@@ -72,3 +148,42 @@ class LgrSettings(BaseSettings):
             listen = self.zenoh_listen
         connect = self.zenoh_connect or [local_endpoint(port) for name, port in ports.items() if name != service]
         return listen, connect
+
+
+def describe_invalid(cls: type[BaseSettings], exc: ValidationError) -> list[str]:
+    """One line per error of a settings class: `LGR_VAR='value': what is accepted`. A model-level
+    error (from `check()`) names the variables whose field names its message mentions."""
+    prefix = str(cls.model_config.get("env_prefix") or "")
+    parts = []
+    for error in exc.errors(include_url=False):
+        message = error["msg"].removeprefix("Value error, ")
+        message = message[:1].lower() + message[1:]
+        loc = error["loc"]
+        if loc and loc[0] in cls.model_fields:
+            field = str(loc[0])
+            parts.append(f"{_variable(cls, prefix, field)}={_shown(cls, field, error['input'])}: {message}")
+            continue
+        given = error["input"] if isinstance(error["input"], dict) else {}
+        named = [f for f in cls.model_fields if _mentions(message, f)]
+        where = ", ".join(f"{_variable(cls, prefix, f)}={_shown(cls, f, given.get(f, getattr(cls.model_fields[f], 'default', None)))}"
+                          for f in named)
+        parts.append(f"{where}: {message}" if where else f"{prefix}* settings: {message}")
+    return parts
+
+
+def _variable(cls: type[BaseSettings], prefix: str, field: str) -> str:
+    alias = cls.model_fields[field].validation_alias
+    return alias.upper() if isinstance(alias, str) else f"{prefix}{field}".upper()
+
+
+def _shown(cls: type[BaseSettings], field: str, value: Any) -> str:
+    if "secret" in repr(cls.model_fields[field].annotation).lower():
+        return "'***'"
+    return repr(value)
+
+
+def _mentions(message: str, field: str) -> bool:
+    """Whether `message` names `field`, in full or without its service prefix (`mapper_resolution_m`
+    is mentioned by `resolution_m must be > 0`)."""
+    names = {field, field.partition("_")[2]} - {""}
+    return any(re.search(rf"(?<![A-Za-z0-9_]){re.escape(name)}(?![A-Za-z0-9_])", message) for name in names)

@@ -15,9 +15,4 @@ from lgr_mapper.settings import MapperSettings
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="lgr mapper", description=__doc__)
     parser.parse_args(argv)
-    settings = MapperSettings()
-    try:
-        settings.mapper_config()
-    except ValueError as exc:
-        parser.error(f"invalid mapper settings: {exc}")
-    serve("mapper", settings, service_main, __version__)
+    serve("mapper", MapperSettings.load(), service_main, __version__)

@@ -75,6 +75,9 @@ class MapperSettings(LgrSettings):
     def _empty_is_none(cls, value: object) -> object:
         return None if value == "" else value
 
+    def check(self) -> None:
+        self.mapper_config()
+
     def mapper_config(self) -> MapperConfig:
         """The core's config from these settings (raises ValueError on inconsistent values)."""
         return MapperConfig(**{f.name: getattr(self, f"mapper_{f.name}") for f in fields(MapperConfig)})

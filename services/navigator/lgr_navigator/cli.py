@@ -14,4 +14,4 @@ from lgr_navigator.settings import NavigatorSettings
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="lgr navigator", description=__doc__)
     parser.parse_args(argv)
-    serve("navigator", NavigatorSettings(), service_main, __version__)
+    serve("navigator", NavigatorSettings.load(), service_main, __version__)

@@ -52,5 +52,8 @@ class NavigatorSettings(LgrSettings):
     navigator_snapshot_poll_s: Annotated[float, Field(gt=0)] = 5.0
     """While waiting for a map, ask the mapper for a snapshot this often (a lost publication)."""
 
+    def check(self) -> None:
+        self.config()
+
     def config(self) -> NavigatorConfig:
         return NavigatorConfig(**{f.name: getattr(self, f"navigator_{f.name}") for f in fields(NavigatorConfig)})

@@ -20,4 +20,4 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="lgr perception", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.parse_args(argv)
-    serve("perception", PerceptionSettings(), service_main, __version__)
+    serve("perception", PerceptionSettings.load(), service_main, __version__)

@@ -9,17 +9,20 @@ applies (a ValueError names the offending parameter).
 from __future__ import annotations
 
 from dataclasses import fields
+from typing import Annotated
 
-from lgr_common.settings import LgrSettings
+from lgr_common.settings import LgrSettings, one_of
 
-from lgr_perception.config import NoiseModel, PerceptionConfig, noise_preset
+from lgr_perception.config import NOISE_PRESETS, NoiseModel, PerceptionConfig, noise_preset
+from lgr_perception.detector import available_detectors
 
 NOISE_PARAMETERS = tuple(f.name for f in fields(NoiseModel) if f.name != "name")
 
 
 class PerceptionSettings(LgrSettings):
-    perception_detector: str = "semantic"
-    perception_noise: str = "default"
+    perception_detector: Annotated[str, one_of(available_detectors)] = "semantic"
+    """Built in or registered under the `lgr.detectors` entry points."""
+    perception_noise: Annotated[str, one_of(lambda: NOISE_PRESETS)] = "default"
     perception_seed: int = 0
     # Overrides of the preset's parameters (lgr_perception.config.NoiseModel); unset = the preset's.
     perception_max_recall: float | None = None
@@ -32,6 +35,9 @@ class PerceptionSettings(LgrSettings):
     perception_false_positives_per_view: float | None = None
     perception_score_threshold: float | None = None
     perception_score_noise: float | None = None
+
+    def check(self) -> None:
+        self.config()
 
     def config(self) -> PerceptionConfig:
         """The core's config; raises ValueError naming a value out of its bounds."""

@@ -26,7 +26,7 @@ def main(argv: list[str] | None = None) -> None:
     api.add_argument("--port", type=int, default=LOCAL_RANKER_PORT)
     sub.add_parser("worker", help="execute ranking jobs from the Redis queue")
     args = parser.parse_args(argv)
-    settings = RankerSettings()
+    settings = RankerSettings.load()
     if args.role == "api":
         serve("ranker", settings, functools.partial(api_main, host=args.host, port=args.port), __version__)
     else:

@@ -88,6 +88,13 @@ class RankerSettings(LgrSettings):
     def _empty_is_none(cls, value: Any) -> Any:
         return None if value == "" else value
 
+    def check(self) -> None:
+        if self.ranker_prompts_dir is not None and not self.ranker_prompts_dir.is_dir():
+            raise ValueError(f"ranker_prompts_dir {str(self.ranker_prompts_dir)!r} is no folder")
+        if self.ranker_rooms_file is not None and not self.ranker_rooms_file.is_file():
+            raise ValueError(f"ranker_rooms_file {str(self.ranker_rooms_file)!r} is no file")
+        RankerConfig.from_settings(self)
+
 
 @dataclass(frozen=True)
 class RankerConfig:

@@ -25,7 +25,7 @@ def main(argv: list[str] | None = None) -> None:
     from lgr_simulator.service import main as service_main
     from lgr_simulator.settings import SimulatorSettings
 
-    serve("simulator", SimulatorSettings(), service_main, __version__)
+    serve("simulator", SimulatorSettings.load(), service_main, __version__)
 
 
 def house_main(argv: list[str] | None = None) -> int:

@@ -36,6 +36,9 @@ class SimulatorSettings(LgrSettings):
     def _csv_robots(cls, value: object) -> object:
         return [part.strip() for part in value.split(",") if part.strip()] if isinstance(value, str) else value
 
+    def check(self) -> None:
+        self.config()
+
     def config(self) -> SimulatorConfig:
         render = RenderConfig(
             width=self.sim_width, height=self.sim_height, hfov_deg=self.sim_hfov_deg,

@@ -27,7 +27,9 @@ from tqdm import tqdm
 from lgr_common.errors import LgrError
 from lgr_common.logs import setup_logging
 from lgr_common.messages import EpisodesQuery, EpisodeSpec, HouseRef
+from lgr_common.settings import LgrSettings
 
+from lgr_cli.configuration import load_service_settings
 from lgr_cli.evaluation.report import sort_records, summary_markdown, write_results
 from lgr_cli.evaluation.runner import EpisodeRecord, EpisodeTask, run_task
 
@@ -154,7 +156,7 @@ async def sample_inprocess(houses: list[HouseRef], count: int, seed: int) -> Epi
     from lgr_simulator.settings import SimulatorSettings
     from lgr_simulator.simulator import Simulator
 
-    simulator = Simulator("sampler", SimulatorSettings().config())
+    simulator = Simulator("sampler", SimulatorSettings.load().config())
     try:
         return _collect(houses, [simulator.episodes(EpisodesQuery(house=h, count=count, seed=seed)) for h in houses])
     finally:
@@ -191,11 +193,10 @@ async def run_inprocess(args: argparse.Namespace, progress: Progress) -> None:
 async def run_services(args: argparse.Namespace, progress: Progress,
                        ready_timeout_s: float = 60.0) -> None:
     from lgr_common.bus import Bus
-    from lgr_common.settings import LgrSettings
 
     from lgr_cli.evaluation.services import ServicesRobot
 
-    bus = Bus.open(LgrSettings())
+    bus = Bus.open(LgrSettings.load())
     try:
         robots = [ServicesRobot(bus, f"eval{i}") for i in range(args.jobs)]
         houses = [house_ref(p, inline=True) for p in args.house]
@@ -240,6 +241,11 @@ async def _retry(call, timeout_s: float):
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    # Before any work or output: the whole configuration of what this run drives (SettingsError).
+    if args.mode == "inprocess":
+        load_service_settings()
+    else:
+        LgrSettings.load()
     setup_logging("eval", args.log_level)
     command = "lgr eval " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     journal = Journal(args.out / "episodes.jsonl", args.resume)

@@ -61,11 +61,11 @@ class InProcessRobot:
         from lgr_simulator.simulator import Simulator
 
         self.robot_id = robot_id
-        self.simulator = Simulator(robot_id, SimulatorSettings().config())
-        self.detector = build_detector(PerceptionSettings().config())
-        self.ranker = Ranker.from_settings(RankerSettings())
-        self.mapper_config = MapperSettings().mapper_config()
-        self.navigator_config = NavigatorSettings().config()
+        self.simulator = Simulator(robot_id, SimulatorSettings.load().config())
+        self.detector = build_detector(PerceptionSettings.load().config())
+        self.ranker = Ranker.from_settings(RankerSettings.load())
+        self.mapper_config = MapperSettings.load().mapper_config()
+        self.navigator_config = NavigatorSettings.load().config()
         self.core = None  # the MapperCore of the current episode
         self._views: ViewsMessage | None = None
 
