@@ -26,7 +26,7 @@ from typing import Generic, TypeVar
 import zenoh
 
 from lgr_common import wire
-from lgr_common.errors import ContractError, ErrorCode, ErrorInfo, LgrError, QueryTimeout, RemoteError
+from lgr_common.errors import ContractError, ErrorCode, ErrorInfo, LgrError, QueryTimeout, RemoteError, SettingsError
 from lgr_common.messages.base import Message
 from lgr_common.metrics import Counters
 from lgr_common.settings import LgrSettings
@@ -45,6 +45,23 @@ def zenoh_config(settings: LgrSettings, service: str | None = None) -> zenoh.Con
     config.insert_json5("connect/endpoints", json.dumps(connect))
     config.insert_json5("scouting/multicast/enabled", json.dumps(settings.zenoh_multicast))
     return config
+
+
+def _open_beside(settings: LgrSettings, service: str | None, exc: zenoh.ZError) -> zenoh.Session:
+    reason = str(exc).split(" at /")[0]
+    listen, _ = settings.zenoh_endpoints(service)
+    if settings.zenoh_listen:
+        raise SettingsError([f"LGR_ZENOH_LISTEN={','.join(listen)!r}: cannot listen there ({reason}); "
+                             "accepted values: free endpoints, or unset for the local defaults"]) from None
+    beside = settings.beside_endpoints(service)
+    log.info("%s: %s is taken (another %s on this host?): listening on a free port instead, connected to %s",
+             service, ",".join(listen), service, ",".join(beside.zenoh_connect))
+    try:
+        return zenoh.open(zenoh_config(beside, service))
+    except zenoh.ZError as again:
+        raise SettingsError([f"LGR_ZENOH_BASE_PORT={settings.zenoh_base_port}: no local Zenoh listener could be "
+                             f"opened ({str(again).split(' at /')[0]}); accepted values: a base port whose next "
+                             "five ports are free, or LGR_ZENOH_LISTEN"]) from None
 
 
 @dataclass(frozen=True)
@@ -163,8 +180,18 @@ class Bus:
 
     @classmethod
     def open(cls, settings: LgrSettings, service: str | None = None, counters: Counters | None = None) -> Bus:
-        """Open a session from settings; call from inside the running loop."""
-        session = zenoh.open(zenoh_config(settings, service))
+        """Open a session from settings; call from inside the running loop.
+
+        A service's default local port already taken (a second ranker API on this host) is not an
+        error: it listens on a free port and connects to all five local ports, and Zenoh's gossip
+        tells the other peers where it is. An explicit `LGR_ZENOH_LISTEN` that cannot be bound
+        raises SettingsError."""
+        try:
+            session = zenoh.open(zenoh_config(settings, service))
+        except zenoh.ZError as exc:
+            if "listener" not in str(exc).lower():
+                raise
+            session = _open_beside(settings, service, exc)
         return cls(session, asyncio.get_running_loop(), counters)
 
     # -- publish -------------------------------------------------------------------------------
