@@ -22,6 +22,8 @@ import logging
 import math
 import os
 import sys
+import tempfile
+import threading
 import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -84,21 +86,38 @@ def _structure_color(name: str, base: tuple[float, float, float], spread: float)
 
 
 _LIBC = ctypes.CDLL(None)
+_FDS = threading.Lock()
+"""File descriptors 1 and 2 are the process's: one redirection at a time (robots run on threads)."""
 
 
 @contextlib.contextmanager
-def stdout_to_stderr() -> Iterator[None]:
-    """The EGL plugin prints driver banners with C printf; keep them off stdout (which carries
-    the JSON lines of `make bench` and the CLI's output) by pointing fd 1 at stderr meanwhile."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        os.dup2(2, 1)
-        yield
-    finally:
-        _LIBC.fflush(None)
-        os.dup2(saved, 1)
-        os.close(saved)
+def native_output_logged(what: str = "pybullet") -> Iterator[None]:
+    """pybullet and its EGL plugin print banners with C printf on fd 1 and fd 2 (`argv[0]=` on
+    connecting, `GL_RENDERER=...` on loading, `ven = Mesa/X.org` on the first renders): send both
+    into a temporary file meanwhile and log what it caught at debug level, so none of it reaches
+    the user's terminal (stdout carries the JSON lines of `make bench`, stderr the progress bar)."""
+    with _FDS, tempfile.TemporaryFile() as capture:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = os.dup(1), os.dup(2)
+        try:
+            os.dup2(capture.fileno(), 1)
+            os.dup2(capture.fileno(), 2)
+            yield
+        finally:
+            _LIBC.fflush(None)
+            for fd, copy in zip((1, 2), saved):
+                os.dup2(copy, fd)
+                os.close(copy)
+            capture.seek(0)
+            text = capture.read().decode(errors="replace").strip()
+            if text:
+                log.debug("%s printed: %s", what, " | ".join(text.splitlines()))
+
+
+def stdout_to_stderr() -> contextlib.AbstractContextManager[None]:
+    """The former name of `native_output_logged`."""
+    return native_output_logged()
 
 
 def _to_bullet(x: float, y: float, z: float) -> tuple[float, float, float]:
@@ -121,7 +140,7 @@ class World:
         self.house = house
         self.render_config = config.render
         self.intrinsics = intrinsics_of(config.render)
-        with stdout_to_stderr():
+        with native_output_logged():
             self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         self.renderer = self._load_renderer(config.render.renderer)
         self._lookup = self._build(config)
@@ -143,7 +162,7 @@ class World:
         spec = importlib.util.find_spec("eglRenderer")  # the plugin pybullet's wheel ships
         plugin = -1
         if spec is not None and spec.origin:
-            with stdout_to_stderr():
+            with native_output_logged("EGL plugin"):
                 plugin = self.client.loadPlugin(spec.origin, "_eglRendererPlugin")
         if plugin < 0:
             log.warning("EGL renderer plugin did not load; using the tiny renderer")
@@ -207,7 +226,7 @@ class World:
         forward = _to_bullet(*transform[:3, 2])
         up = _to_bullet(*(-transform[:3, 1]))
         view = self.client.computeViewMatrix(eye, [e + f for e, f in zip(eye, forward)], up)
-        with stdout_to_stderr():
+        with native_output_logged("EGL plugin"):
             _, _, rgba, depth_buffer, segmentation = self.client.getCameraImage(
                 render.width, render.height, view, self._projection,
                 renderer=pybullet.ER_BULLET_HARDWARE_OPENGL if self.renderer == "egl" else pybullet.ER_TINY_RENDERER,
@@ -230,7 +249,7 @@ class World:
 
     def close(self) -> None:
         try:
-            with stdout_to_stderr():
+            with native_output_logged("EGL plugin"):
                 self.client.disconnect()
         except pybullet.error:
             pass
