@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -22,10 +21,11 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.common import emit, log  # noqa: E402
-from lgr_cli.evaluation.stack import LocalStack, free_port_block, private_env  # noqa: E402
+from lgr_cli.evaluation.stack import LocalStack, private_env  # noqa: E402
 from lgr_common import keys  # noqa: E402
 from lgr_common.bus import Bus  # noqa: E402
 from lgr_common.messages import Health  # noqa: E402
+from lgr_common.redis_server import LocalRedis, RedisUnavailable  # noqa: E402
 from lgr_common.settings import LgrSettings  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
@@ -46,7 +46,9 @@ async def ranker_requests(env: dict[str, str]) -> float:
 
 def run(workers: int, redis_url: str, tmp: Path) -> tuple[float, float]:
     env = {**private_env(), "LGR_REDIS_URL": redis_url}
-    subprocess.run(["redis-cli", "-u", redis_url, "flushall"], check=True, capture_output=True)
+    import redis
+
+    redis.Redis.from_url(redis_url).flushall()
     out = tmp / f"workers{workers}"
     with LocalStack(env, log_path=tmp / f"stack{workers}.log", args=["--ranker-workers", str(workers)]):
         before = asyncio.run(ranker_requests(env))
@@ -61,24 +63,22 @@ def run(workers: int, redis_url: str, tmp: Path) -> tuple[float, float]:
     return requests / wall, wall
 
 
-def main() -> None:
-    port = free_port_block(1)
-    redis = subprocess.Popen([shutil.which("redis-server"), "--port", str(port), "--bind", "127.0.0.1",
-                              "--save", "", "--appendonly", "no"], stdout=subprocess.DEVNULL)
-    time.sleep(0.5)
+def main() -> int:
     try:
-        with tempfile.TemporaryDirectory() as tmp:
-            rates = {}
-            for workers in WORKERS:
-                rates[workers], wall = run(workers, f"redis://127.0.0.1:{port}/0", Path(tmp))
-                log(f"bench_deploy: {workers} worker(s): {rates[workers]:.2f} rankings/s over {wall:.1f} s")
-            for workers in WORKERS:
-                emit(f"deploy_ranking_throughput_{workers}_workers", rates[workers], "rankings/s",
-                     "1 worker", rates[1], jobs=JOBS, episodes=EPISODES)
-    finally:
-        redis.terminate()
-        redis.wait()
+        server = LocalRedis()
+    except RedisUnavailable as exc:
+        log(f"bench_deploy: not run: {exc}")
+        return 2
+    with server, tempfile.TemporaryDirectory() as tmp:
+        rates = {}
+        for workers in WORKERS:
+            rates[workers], wall = run(workers, server.url, Path(tmp))
+            log(f"bench_deploy: {workers} worker(s): {rates[workers]:.2f} rankings/s over {wall:.1f} s")
+        for workers in WORKERS:
+            emit(f"deploy_ranking_throughput_{workers}_workers", rates[workers], "rankings/s",
+                 "1 worker", rates[1], jobs=JOBS, episodes=EPISODES)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -21,7 +21,6 @@ import asyncio
 import json
 import os
 import random
-import shutil
 import signal
 import statistics
 import subprocess
@@ -279,19 +278,15 @@ def main(parts: list[str]) -> None:
         cache_hit()
     if "workers" not in chosen:
         return
-    binary = shutil.which("redis-server")
-    if binary is None:
-        log("redis-server not installed: worker benchmark skipped")
-        return
-    redis_port = free_port()
-    server = subprocess.Popen([binary, "--port", str(redis_port), "--bind", "127.0.0.1", "--save", "",
-                               "--appendonly", "no"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    from lgr_common.redis_server import LocalRedis, RedisUnavailable
+
     try:
-        time.sleep(0.3)
-        workers(f"redis://127.0.0.1:{redis_port}/0")
-    finally:
-        server.terminate()
-        server.wait(timeout=10)
+        server = LocalRedis()
+    except RedisUnavailable as exc:
+        log(f"bench_ranker: worker benchmark not run: {exc}")
+        sys.exit(2)  # the other parts ran; `make bench` still says this one failed
+    with server:
+        workers(server.url)
 
 
 if __name__ == "__main__":

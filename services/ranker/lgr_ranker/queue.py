@@ -144,6 +144,10 @@ class JobQueue:
         for group in groups:
             name = group.get("name")
             if name in (GROUP, GROUP.encode()):
+                if "lag" not in group and b"lag" not in group:
+                    # Redis 6.2 reports no lag (7.0 does): a finished job is acknowledged and
+                    # deleted, so the stream holds exactly the waiting and the running ones.
+                    return int(await self._do(self.client.xlen(STREAM)))
                 return int(group.get("lag") or 0) + int(group.get("pending") or 0)
         return 0
 
