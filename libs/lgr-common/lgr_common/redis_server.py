@@ -70,10 +70,11 @@ def _free_port() -> int:
 
 
 class LocalRedis:
-    """A private redis-server on a free loopback port, no persistence, for the life of the block."""
+    """A private redis-server on a free loopback port, no persistence, for the life of the block
+    (`binary`: this one instead of `find_redis_server()`'s)."""
 
-    def __init__(self, start_timeout_s: float = 10.0) -> None:
-        self.binary = find_redis_server()
+    def __init__(self, start_timeout_s: float = 10.0, binary: Path | None = None) -> None:
+        self.binary = binary or find_redis_server()
         self.port = _free_port()
         self.url = f"redis://127.0.0.1:{self.port}/0"
         self.start_timeout_s = start_timeout_s
