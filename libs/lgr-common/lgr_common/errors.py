@@ -2,7 +2,7 @@
 
     LgrError                      base; `.info()` gives the ErrorInfo that travels on the wire
     ├── ContractError             a message or request failed validation (also: bad framing)
-    ├── SettingsError             a wrong `LGR_*` setting: one line naming the variable, its value, what is accepted
+    ├── SettingsError             a wrong `LGR_*` setting: one line naming variable, value, what is accepted
     ├── HouseError                a malformed house file: file, JSON path and what is wrong
     ├── PlanningError             A* found no plan
     │   ├── StartOccupied

@@ -93,8 +93,8 @@ class LgrSettings(BaseSettings):
     def _endpoints(cls, value: list[str]) -> list[str]:
         for endpoint in value:
             if not re.match(ZENOH_ENDPOINT, endpoint):
-                raise PydanticCustomError("zenoh_endpoint", "'{endpoint}' is no endpoint (accepted values: "
-                                          "PROTOCOL/ADDRESS, comma-separated: tcp/127.0.0.1:7447)", {"endpoint": endpoint})
+                raise PydanticCustomError("zenoh_endpoint", "'{endpoint}' is no endpoint (accepted values: PROTOCOL"
+                                          "/ADDRESS, comma-separated: tcp/127.0.0.1:7447)", {"endpoint": endpoint})
         return value
 
     @field_validator("redis_url", mode="before")
@@ -106,7 +106,8 @@ class LgrSettings(BaseSettings):
     @classmethod
     def _redis_scheme(cls, value: str | None) -> str | None:
         if value is not None and not re.match(r"^(redis|rediss|unix)://", value):
-            raise PydanticCustomError("redis_url", "accepted values: redis://HOST:PORT/DB, rediss://HOST:PORT/DB, unix://PATH", {})
+            raise PydanticCustomError("redis_url", "accepted values: redis://HOST:PORT/DB, rediss://HOST:PORT/DB, "
+                                      "unix://PATH", {})
         return value
 
     @field_validator("log_level", mode="before")
@@ -164,9 +165,9 @@ def describe_invalid(cls: type[BaseSettings], exc: ValidationError) -> list[str]
             parts.append(f"{_variable(cls, prefix, field)}={_shown(cls, field, error['input'])}: {message}")
             continue
         given = error["input"] if isinstance(error["input"], dict) else {}
-        named = [f for f in cls.model_fields if _mentions(message, f)]
-        where = ", ".join(f"{_variable(cls, prefix, f)}={_shown(cls, f, given.get(f, getattr(cls.model_fields[f], 'default', None)))}"
-                          for f in named)
+        named = {f: given.get(f, info.get_default(call_default_factory=True))
+                 for f, info in cls.model_fields.items() if _mentions(message, f)}
+        where = ", ".join(f"{_variable(cls, prefix, f)}={_shown(cls, f, value)}" for f, value in named.items())
         parts.append(f"{where}: {message}" if where else f"{prefix}* settings: {message}")
     return parts
 

@@ -104,8 +104,10 @@ class MapperConfig:
             raise ValueError(f"score_aggregation must be one of {AGGREGATIONS}, got {self.score_aggregation!r}")
         if not 0 < self.score_decay <= 1:
             raise ValueError(f"score_decay must lie in (0, 1], got {self.score_decay!r}")
-        if not 0 < self.sector_deg <= 360 or self.rrf_k < 0 or not self.room_categories:
-            raise ValueError("need 0 < sector_deg <= 360, rrf_k >= 0 and at least one room category")
+        if not 0 < self.sector_deg <= 360 or self.rrf_k < 0:
+            raise ValueError("need 0 < sector_deg <= 360 and rrf_k >= 0")
+        if not self.room_categories:
+            raise ValueError("room_categories must name at least one room type")
         object.__setattr__(self, "room_categories", tuple(self.room_categories))
 
     def to_dict(self) -> dict[str, Any]:
