@@ -27,7 +27,7 @@ from lgr_common.messages import CaptureCommand, EpisodesQuery, HouseRef, MoveCom
 from lgr_simulator import RenderConfig, Simulator, SimulatorConfig
 from lgr_simulator.groundtruth import GroundTruth
 from lgr_simulator.house import parse_house, read_house_json
-from lgr_simulator.world import stdout_to_stderr
+from lgr_simulator.world import native_output_logged
 from pybullet_utils import bullet_client
 
 from benchmarks.common import emit, log, median_ms
@@ -106,7 +106,7 @@ def bumper_ms_per_m(sim: Simulator, segments: list[tuple[tuple[float, float], tu
 def pybullet_sweep_ms_per_m(truth: GroundTruth, segments, step_m: float = 0.02) -> tuple[float, list[float]]:
     """The peer: a pybullet cylinder stepped along each segment, stopping at the first step whose
     closest-point query finds contact. Returns (ms per metre driven, stop distance per segment)."""
-    with stdout_to_stderr():
+    with native_output_logged():
         client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
     try:
         for obstacle in truth.plan.obstacles:
@@ -137,7 +137,7 @@ def pybullet_sweep_ms_per_m(truth: GroundTruth, segments, step_m: float = 0.02) 
             driven += travelled
         return (time.perf_counter() - start_time) * 1000 / driven, stops
     finally:
-        with stdout_to_stderr():
+        with native_output_logged():
             client.disconnect()
 
 

@@ -6,7 +6,7 @@ import sys
 from collections.abc import Callable
 from importlib.metadata import entry_points
 
-from lgr_common.errors import SettingError
+from lgr_common.errors import SettingsError
 
 from lgr_cli import __version__
 
@@ -50,8 +50,9 @@ def main(argv: list[str] | None = None) -> None:
         return
     try:
         result = _run(argv)
-    except SettingError as exc:  # one line naming the setting, not a traceback
-        print(f"lgr {argv[0]}: {exc}", file=sys.stderr)
+    except SettingsError as exc:  # a wrong LGR_* setting, or one that does not work: one line, no traceback
+        command = " ".join(argv[:2]) if " ".join(argv[:2]) in BUILTINS else argv[0]
+        print(f"lgr {command}: invalid setting {exc.message}", file=sys.stderr)
         sys.exit(2)
     if isinstance(result, int):
         sys.exit(result)
@@ -62,11 +63,11 @@ def _run(argv: list[str]) -> object:
     if " ".join(argv[:2]) in BUILTINS:
         command, rest = " ".join(argv[:2]), argv[2:]
     if command in BUILTINS:
-        result = _load(BUILTINS[command][0])(rest)
+        run = _load(BUILTINS[command][0])
     else:
         ep = _registered().get(command)
         if ep is None:
             print(f"lgr: unknown command {command!r}\n\n{_usage()}", file=sys.stderr)
             sys.exit(2)
-        result = ep.load()(rest)  # type: ignore[attr-defined]
-    return result
+        run = ep.load()  # type: ignore[attr-defined]
+    return run(rest)

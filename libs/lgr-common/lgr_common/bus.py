@@ -26,7 +26,7 @@ from typing import Generic, TypeVar
 import zenoh
 
 from lgr_common import security, wire
-from lgr_common.errors import ContractError, ErrorCode, ErrorInfo, LgrError, QueryTimeout, RemoteError
+from lgr_common.errors import ContractError, ErrorCode, ErrorInfo, LgrError, QueryTimeout, RemoteError, SettingsError
 from lgr_common.messages.base import Message
 from lgr_common.metrics import Counters
 from lgr_common.settings import LgrSettings
@@ -71,9 +71,28 @@ def open_session(settings: LgrSettings, service: str | None = None, mode: str | 
     try:
         return zenoh.open(config)
     except zenoh.ZError as exc:
+        if "listener" in str(exc).lower():
+            return _open_beside(settings, service, exc)
         if "Unable to connect" in str(exc) and security.is_secure(settings):
             raise security.explain_refusal(settings, connect, exc) from None
         raise
+
+
+def _open_beside(settings: LgrSettings, service: str | None, exc: zenoh.ZError) -> zenoh.Session:
+    reason = str(exc).split(" at /")[0]
+    listen, _ = settings.zenoh_endpoints(service)
+    if settings.zenoh_listen:
+        raise SettingsError([f"LGR_ZENOH_LISTEN={','.join(listen)!r}: cannot listen there ({reason}); "
+                             "accepted values: free endpoints, or unset for the local defaults"]) from None
+    beside = settings.beside_endpoints(service)
+    log.info("%s: %s is taken (another %s on this host?): listening on a free port instead, connected to %s",
+             service, ",".join(listen), service, ",".join(beside.zenoh_connect))
+    try:
+        return zenoh.open(zenoh_config(beside, service))
+    except zenoh.ZError as again:
+        raise SettingsError([f"LGR_ZENOH_BASE_PORT={settings.zenoh_base_port}: no local Zenoh listener could be "
+                             f"opened ({str(again).split(' at /')[0]}); accepted values: a base port whose next "
+                             "five ports are free, or LGR_ZENOH_LISTEN"]) from None
 
 
 @dataclass(frozen=True)
@@ -194,7 +213,12 @@ class Bus:
     def open(cls, settings: LgrSettings, service: str | None = None, counters: Counters | None = None,
              mode: str | None = None) -> Bus:
         """Open a session from settings (`mode` overrides `LGR_ZENOH_MODE`, for `lgr router`);
-        call from inside the running loop."""
+        call from inside the running loop.
+
+        A service's default local port already taken (a second ranker API on this host) is not an
+        error: it listens on a free port and connects to all five local ports, and Zenoh's gossip
+        tells the other peers where it is. An explicit `LGR_ZENOH_LISTEN` that cannot be bound
+        raises SettingsError."""
         session = open_session(settings, service, mode)
         return cls(session, asyncio.get_running_loop(), counters)
 

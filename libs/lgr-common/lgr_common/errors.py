@@ -2,13 +2,14 @@
 
     LgrError                      base; `.info()` gives the ErrorInfo that travels on the wire
     ├── ContractError             a message or request failed validation (also: bad framing)
+    ├── SettingsError             a wrong `LGR_*` setting: one line naming variable, value, what is accepted
+    │   └── SettingError          one setting that does not work (a refused certificate or password)
     ├── HouseError                a malformed house file: file, JSON path and what is wrong
     ├── PlanningError             A* found no plan
     │   ├── StartOccupied
     │   ├── GoalOccupied
     │   └── NoPathFound
     ├── EpisodeError              a command for an episode that is not loaded
-    ├── SettingError              a setting is wrong or does not work: names the LGR_ variable
     ├── TransportError            the bus or a peer failed
     │   ├── QueryTimeout          nobody answered a query in time
     │   └── RemoteError           the peer answered with an ErrorInfo
@@ -65,6 +66,18 @@ class ContractError(LgrError):
     code = ErrorCode.INVALID_MESSAGE
 
 
+class SettingsError(LgrError, ValueError):
+    """A process's configuration is wrong; the message is one line naming each wrong variable, its
+    value and what is accepted (`LgrSettings.load` raises it, `lgr` prints it and exits 2).
+    `.problems` holds one entry per wrong variable."""
+
+    code = ErrorCode.INVALID_SETTING
+
+    def __init__(self, problems: list[str]) -> None:
+        super().__init__("; ".join(problems))
+        self.problems = list(problems)
+
+
 class HouseError(LgrError):
     """A malformed house: names the file, the JSON path (`$.walls[3].polygon`) and the problem."""
 
@@ -96,15 +109,14 @@ class EpisodeError(LgrError):
     code = ErrorCode.NO_EPISODE
 
 
-class SettingError(LgrError):
-    """A setting that is invalid or does not work (a certificate the router refuses, a wrong
+class SettingError(SettingsError):
+    """One setting that is valid but does not work (a certificate the router refuses, a wrong
     password): the message starts with the `LGR_` variable to fix; `lgr` prints it as one line
-    and exits 2."""
-
-    code = ErrorCode.INVALID_SETTING
+    and exits 2, as for any SettingsError."""
 
     def __init__(self, variable: str, problem: str) -> None:
-        super().__init__(f"{variable}: {problem}", variable=variable, problem=problem)
+        super().__init__([f"{variable}: {problem}"])
+        self.detail.update(variable=variable, problem=problem)
         self.variable, self.problem = variable, problem
 
 

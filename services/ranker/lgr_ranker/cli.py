@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> None:
     api.add_argument("--port", type=int, default=LOCAL_RANKER_PORT)
     sub.add_parser("worker", help="execute ranking jobs from the Redis queue")
     args = parser.parse_args(argv)
-    settings = RankerSettings()
+    settings = RankerSettings.load()
     if args.role == "api":
         if settings.ranker_auth_token is None and not _loopback(args.host):
             raise SettingError("LGR_RANKER_AUTH_TOKEN", f"serving on {args.host} (beyond this machine) requires a "
