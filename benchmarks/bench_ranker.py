@@ -40,6 +40,12 @@ from tests.conftest import free_port  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 DATA = REPO / "tests" / "ranker" / "data"
+HOUSE_VIEWS = DATA / "house_views.json"
+HOUSES = REPO / "data" / "houses"
+ROOM_OF_TYPE = {"Bathroom": "bathroom", "Bedroom": "bedroom", "Kitchen": "kitchen", "LivingRoom": "living room"}
+"""ProcTHOR room types -> the paper's room categories (the only four the bundled houses have)."""
+MIN_PIXEL_AREA = 50
+"""A visible instance smaller than this is left out (the perception service's `min_pixel_area`)."""
 PYTHON = sys.executable
 VOCABULARY = ("bed", "pillow", "lamp", "sofa", "television", "toilet", "sink", "mirror", "stove", "refrigerator",
               "microwave", "desk", "laptop", "chair", "table", "bookshelf", "washing machine", "towel", "plant",
@@ -227,9 +233,9 @@ def accuracy() -> None:
 
     from lgr_ranker.backends.embedding import EmbeddingBackend
     from lgr_ranker.query import normalise
-    from lgr_ranker.settings import RankerConfig
+    from lgr_ranker.settings import RankerConfig, RankerSettings
 
-    backend = EmbeddingBackend.from_config(RankerConfig())
+    backend = EmbeddingBackend.from_config(RankerConfig.from_settings(RankerSettings(ranker_backend="embedding")))
     data = json.loads((DATA / "room_classification.json").read_text())
     rooms = tuple(data["room_categories"])
     matrix = backend.room_matrix(rooms)
@@ -268,11 +274,162 @@ def accuracy() -> None:
          rankings=trials)
 
 
+def houses(path: Path = HOUSE_VIEWS) -> dict:
+    """Room accuracy and target-direction hit rate of the configured backend (LGR_RANKER_*
+    settings: `embedding` unless told otherwise) on the house-view cases (`make_cases`).
+
+    - `ranker_house_room_accuracy`: the room of each view with a detected object, beside always
+      answering the most frequent true room.
+    - `ranker_house_hit_rate`: per viewpoint and per target the house has, whether the top-ranked
+      of the 8 views looks into a room that holds the target, over the viewpoints where some but
+      not all views do; beside the expected rate of a random ranking. `unseen` is the same over
+      the viewpoints where no view shows the target itself (only room knowledge can help there).
+    """
+    from lgr_common.messages import RankRequest
+
+    from lgr_ranker import Ranker, RankerSettings
+
+    data = json.loads(path.read_text())
+    rooms = data["room_categories"]
+
+    async def run() -> dict:
+        ranker = Ranker.from_settings(RankerSettings())
+        await ranker.warm_up()
+        correct = classified = hits = trials = unseen_hits = unseen_trials = 0
+        expected = unseen_expected = 0.0
+        truth: list[str] = []
+        calls = 0
+        try:
+            for viewpoint in data["viewpoints"]:
+                views = viewpoint["views"]
+                candidates = [{"id": f"v{k}", "heading_deg": v["heading_deg"], "objects": v["objects"]}
+                              for k, v in enumerate(views)]
+                for target, good in viewpoint["target_rooms"].items():
+                    right = [v["room"] in good for v in views]
+                    response = await ranker.rank(RankRequest.model_validate(
+                        {"target": target, "room_categories": rooms, "candidates": candidates}))
+                    calls += response.llm_calls
+                    if target == next(iter(viewpoint["target_rooms"])):  # rooms once per viewpoint
+                        for k, v in enumerate(views):
+                            if v["room_from"] == "objects" and v["objects"]:
+                                classified += 1
+                                correct += response.rooms[f"v{k}"] == v["room"]
+                                truth.append(v["room"])
+                    if not any(right) or all(right):
+                        continue
+                    hit = right[int(response.ranking[0][1:])]
+                    hits += hit
+                    trials += 1
+                    expected += sum(right) / len(right)
+                    if not any(target in v["objects"] for v in views):
+                        unseen_hits += hit
+                        unseen_trials += 1
+                        unseen_expected += sum(right) / len(right)
+        finally:
+            await ranker.close()
+        majority = max(truth.count(r) for r in set(truth)) / len(truth)
+        return {"backend": ranker.backend.name, "room_accuracy": correct / classified, "views": classified,
+                "majority_room": majority, "hit_rate": hits / trials, "rankings": trials,
+                "random": expected / trials, "unseen_hit_rate": unseen_hits / max(unseen_trials, 1),
+                "unseen_rankings": unseen_trials, "unseen_random": unseen_expected / max(unseen_trials, 1),
+                "llm_calls": calls}
+
+    result = asyncio.run(run())
+    emit("ranker_house_room_accuracy", result["room_accuracy"], "top-1", peer="most_frequent_room",
+         peer_value=result["majority_room"], views=result["views"], backend=result["backend"])
+    emit("ranker_house_hit_rate", result["hit_rate"], "top-1", peer="random_ranking", peer_value=result["random"],
+         rankings=result["rankings"], unseen=round(result["unseen_hit_rate"], 4),
+         unseen_random=round(result["unseen_random"], 4), unseen_rankings=result["unseen_rankings"],
+         backend=result["backend"])
+    return result
+
+
+def make_cases(out: Path = HOUSE_VIEWS, poses_per_house: int = 12, seed: int = 0) -> None:
+    """Writes the house-view cases from the simulator's ground truth, never from the scene priors.
+
+    For each bundled house, `poses_per_house` reachable poses (`GroundTruth.sample_poses`), and at
+    each the 8 views the robot captures. A view's `objects` are the labels of the instances its
+    segmentation shows with at least MIN_PIXEL_AREA pixels within the depth sensor's range (the
+    building's parts, `NOT_OBJECTS`, left out): what a perfect detector would report. Its `room`
+    is the room holding most of those pixels (each instance's room is the one whose floor holds
+    its centre); a view with no object gets the room of the point at the image centre (`null`
+    when that point is outside every room). `target_rooms` lists, per target of the default
+    vocabulary that the house has, the rooms holding an instance of it.
+    """
+    from lgr_common.messages import HouseRef
+    from lgr_common.vocabulary import NOT_OBJECTS, TARGET_TYPES, label_of
+
+    from lgr_simulator import planar
+    from lgr_simulator.config import RenderConfig, SimulatorConfig
+    from lgr_simulator.simulator import Simulator
+
+    viewpoints = []
+    for path in sorted(HOUSES.glob("*.json")):
+        # One simulator per house, on pybullet's CPU renderer: the same pixels on every machine,
+        # and no EGL context torn down between houses.
+        sim = Simulator(robot_id="ranker-cases", config=SimulatorConfig(render=RenderConfig(renderer="tiny")))
+        try:
+            house = sim.load_house(HouseRef(house_id=path.stem, path=str(path.resolve())))
+            room_name = {r.id: ROOM_OF_TYPE.get(r.room_type) for r in house.rooms}
+            by_instance = {o.instance_id: o for o in house.objects}
+            targets = {label_of(t): sorted({room_name[o.room_id] for o in house.objects
+                                            if o.object_type == t and room_name.get(o.room_id)})
+                       for t in TARGET_TYPES}
+            for pose in sim.ground_truth.sample_poses(poses_per_house, seed):
+                views = []
+                for k in range(sim.config.render.views):
+                    heading = k * 360.0 / sim.config.render.views
+                    frame = sim.render(pose.x, pose.z, heading)
+                    ids, counts = np.unique(frame.instances, return_counts=True)
+                    pixels: dict[str, int] = {}
+                    objects = set()
+                    for i, n in zip(ids.tolist(), counts.tolist()):
+                        obj = by_instance.get(i)
+                        if obj is None or obj.object_type in NOT_OBJECTS or n < MIN_PIXEL_AREA:
+                            continue
+                        if not np.isfinite(frame.depth_m[frame.instances == i]).any():
+                            continue  # beyond the sensor's range
+                        objects.add(label_of(obj.object_type))
+                        if room_name.get(obj.room_id):
+                            pixels[room_name[obj.room_id]] = pixels.get(room_name[obj.room_id], 0) + n
+                    if pixels:
+                        room, source = max(sorted(pixels), key=pixels.__getitem__), "objects"
+                    else:
+                        h, w = frame.depth_m.shape
+                        centre = frame.depth_m[h // 2 - 4:h // 2 + 4, w // 2 - 4:w // 2 + 4]
+                        depth = float(np.nanmedian(centre)) if np.isfinite(centre).any() else 5.0
+                        point = frame.camera_to_world[:3, 3] + depth * frame.camera_to_world[:3, 2]
+                        room = next((room_name[r.id] for r in house.rooms
+                                     if planar.point_in_polygon(float(point[0]), float(point[2]), r.polygon)), None)
+                        source = "centre"
+                    views.append({"heading_deg": heading, "objects": sorted(objects), "room": room,
+                                  "room_from": source})
+                viewpoints.append({"house": path.stem, "x": round(pose.x, 3), "z": round(pose.z, 3),
+                                   "views": views, "target_rooms": {t: r for t, r in targets.items() if r}})
+        finally:
+            sim.close()
+        log(f"{path.stem}: {poses_per_house} viewpoints")
+    out.write_text(json.dumps({
+        "about": "Views of the bundled houses (data/houses) with their true room, from the simulator's ground "
+                 "truth: written by `python benchmarks/bench_ranker.py cases` (see make_cases).",
+        "room_categories": ["bathroom", "bedroom", "reception room", "laundry room", "kitchen", "home office",
+                            "living room", "wall"],
+        "poses_per_house": poses_per_house, "seed": seed, "min_pixel_area": MIN_PIXEL_AREA,
+        "viewpoints": viewpoints}, indent=1) + "\n")
+    log(f"wrote {out}: {len(viewpoints)} viewpoints")
+
+
 def main(parts: list[str]) -> None:
-    """All parts, or only those named: accuracy, inprocess, cache, workers."""
-    chosen = set(parts) or {"accuracy", "inprocess", "cache", "workers"}
+    """All parts, or only those named: accuracy, houses, inprocess, cache, workers; `cases`
+    (alone) writes the house-view cases."""
+    if parts == ["cases"]:
+        make_cases()
+        return
+    chosen = set(parts) or {"accuracy", "houses", "inprocess", "cache", "workers"}
     if "accuracy" in chosen:
         accuracy()
+    if "houses" in chosen:
+        houses()
     if "inprocess" in chosen:
         inprocess()
     if "cache" in chosen:

@@ -20,7 +20,7 @@ _SEPARATORS = re.compile(r"[\s_\-]+")
 
 
 def normalise_label(text: str) -> str:
-    """`DiningTable`, `dining_table`, ` Dining  table ` -> `dining table`."""
+    """`FloorPlan`, `floor_plan`, ` Floor  plan ` -> `floor plan`."""
     return _SEPARATORS.sub(" ", _CAMEL.sub(" ", text)).strip().lower()
 
 

@@ -1,10 +1,13 @@
 """The offline default backend: the paper's two steps with a sentence-embedding model.
 
-1. **Classify.** Each object a view shows is embedded on its own ("a toilet") and compared with
-   every room category's vector (the normalised mean of a few descriptions written by hand in
-   `rooms.toml`); the view's room scores are the mean cosine over its objects, and its room is
-   the best-scoring category. A view with no objects is embedded as `nothing` ("a bare wall"),
-   which lands it on `wall` when that category is asked for.
+1. **Classify.** Each object a view shows is embedded on its own ("a <object>") and compared with
+   every room category's vector (the embedding of a neutral template, "a {room}", filled with
+   the category's name: `rooms.toml` holds templates only); the view's room scores are the mean
+   cosine over its objects, and its room is the best-scoring category. A view with no objects
+   is embedded as the neutral `nothing` text. What the backend knows about which room holds what
+   is therefore the model's alone: no text written by us names an object or a target (before
+   December 2026 `rooms.toml` described each room with objects, four of the six default targets
+   among them: a hand-written answer key, measured against the model-only texts in the README).
 2. **Rank.** A view's score for the target is
    `room_weight · cos(target, room) + (1 - room_weight) · max_o cos(target, object)`:
    how well its room suits the target (the paper's step 2), plus whether anything it shows
@@ -12,22 +15,23 @@
    `no_room` category (`wall`: the view is blocked) rank after all views into a room. Scores are
    rounded to 1e-6 and ties go to the earlier candidate, so float noise cannot reorder them.
 3. **A view with no detection is no evidence of a wall.** Detectors miss what is far or small
-   (recall falls to a third at 4-5 m), so an empty view is as often an open doorway or a
+   (recall falls to a third at 4-5 m), so an empty view is as often an open door or a
    corridor into unseen rooms as a blank wall, and the room behind it is unknown. Its room term
    is the target's expected affinity under a uniform prior over the room categories (`no_room`
    ones left out), with P(target | room) proportional to exp(cos(target, room) / T), written
    back on the cosine scale: `T · log(mean_r exp(cos(target, r) / T))`, a soft maximum; its
    object term is `cos(target, nothing)`. It is not ranked as blocked. So for a room-specific
-   target (a toilet) an unexplored direction outranks a view that plainly shows another room,
+   target an unexplored direction outranks a view that plainly shows another room,
    while a view that shows the target's own room, or the target, still outranks it. (Ranking
-   every empty view last sent the robot away from the doorways of the small rooms where such
+   every empty view last sent the robot away from the doors of the small rooms where such
    targets are: services/navigator/README.md, "What we learned".)
 
 Why one text per object rather than one sentence per view: the per-object vectors are cached
 per text, so after warm-up a request costs a few dot products (the house vocabulary is small),
 the answer cannot depend on which texts were encoded together (a batch pads texts, which moves
 the last bits), and on the hand-written classification set the mean of per-object similarities
-beat a "a room with a, b and c" sentence (see README). Texts are encoded one at a time on one
+beat a "a room with a, b and c" sentence (see README, measured with the old hand-written room
+texts). Texts are encoded one at a time on one
 dedicated thread, which also keeps torch off the event loop.
 """
 
@@ -60,11 +64,11 @@ Encode = Callable[[str], np.ndarray]
 
 @dataclass(frozen=True)
 class RoomTexts:
-    """The texts of `rooms.toml`: room descriptions and how objects, nothing and the target are
-    phrased."""
+    """The texts of `rooms.toml`: how rooms, objects, nothing and the target are phrased
+    (neutral templates), plus any descriptions a user wrote for some rooms (none are packaged)."""
 
     rooms: dict[str, tuple[str, ...]]
-    unknown: tuple[str, ...]
+    templates: tuple[str, ...]
     object: str
     nothing: str
     target: str
@@ -77,23 +81,25 @@ class RoomTexts:
         where = str(path or "lgr_ranker/backends/rooms.toml")
         try:
             data = tomllib.loads(raw.decode("utf-8"))
-            rooms = {name.lower(): tuple(texts) for name, texts in data["rooms"].items()}
-            texts = cls(rooms=rooms, unknown=tuple(data["unknown"]), object=data["object"], nothing=data["nothing"],
+            rooms = {name.lower(): tuple(texts) for name, texts in data.get("rooms", {}).items()}
+            # `unknown` is the name older files gave the room templates.
+            templates = data["room"] if "room" in data else data["unknown"]
+            texts = cls(rooms=rooms, templates=tuple(templates), object=data["object"], nothing=data["nothing"],
                         target=data["target"], no_room=frozenset(r.lower() for r in data.get("no_room", [])),
                         digest=hashlib.sha256(raw).hexdigest()[:16])
             texts.object.format(object="x")
             texts.target.format(target="x")
-            for template in texts.unknown:
+            for template in texts.templates:
                 template.format(room="x")
         except (tomllib.TOMLDecodeError, UnicodeDecodeError, KeyError, TypeError, AttributeError, IndexError,
                 ValueError) as exc:
             raise ValueError(f"{where}: not a valid room-text file: {exc!r}") from None
-        if not all(rooms.values()) or not texts.unknown:
+        if not all(rooms.values()) or not texts.templates:
             raise ValueError(f"{where}: every room needs at least one description")
         return texts
 
     def describe(self, room: str) -> tuple[str, ...]:
-        return self.rooms.get(room.lower()) or tuple(t.format(room=room) for t in self.unknown)
+        return self.rooms.get(room.lower()) or tuple(t.format(room=room) for t in self.templates)
 
 
 def load_minilm(device: str = "cpu", threads: int = 1) -> Encode:

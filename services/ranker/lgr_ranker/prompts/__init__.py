@@ -20,9 +20,9 @@ from lgr_ranker.query import Query
 
 STYLES: tuple[PromptStyle, ...] = ("paper", "compact")
 _FIELDS = {
-    "classify": {"od": "bed", "rlc": "[bedroom]"},
-    "step": {"k": 1, "room": "bedroom", "od": "bed"},
-    "rank": {"target": "bed", "n": 2, "steps": "Step 1: bedroom", "rlc": "[bedroom]"},
+    "classify": {"od": "x", "rlc": "[bedroom]"},
+    "step": {"k": 1, "room": "bedroom", "od": "x"},
+    "rank": {"target": "x", "n": 2, "steps": "Step 1: bedroom", "rlc": "[bedroom]"},
 }
 
 
