@@ -65,20 +65,30 @@ KEYWORDS = {"toilet": "bathroom", "sink": "bathroom", "bed": "bedroom", "stove":
 PREFERENCE = ("bathroom", "laundry room", "bedroom", "kitchen", "living room", "home office", "reception room", "wall")
 
 
-def scripted_answer(prompt: str) -> str:
-    """What a helpful model would say to one of the packaged prompts."""
+def _room_of(objects: str) -> str:
+    return next((r for k, r in KEYWORDS.items() if k in objects), "living room")
+
+
+def scripted_answer(turns: list[tuple[str, str]]) -> str:
+    """What a helpful model would say to the packaged prompts: `turns` are (role, text) of the
+    conversation, the last one the user's."""
+    prompt = turns[-1][1]
     if prompt.startswith("The detected objects are:"):
         objects = prompt.split(":", 1)[1].split(". Which", 1)[0]
-        room = next((r for k, r in KEYWORDS.items() if k in objects), "living room")
-        return f"The most likely room category is **{room}**."
+        return f"The most likely room category is **{_room_of(objects)}**."
     if '"rooms"' in prompt:  # compact style
         steps = re.findall(r"^Step (\d+): (.*)$", prompt, re.MULTILINE)
-        rooms = {k: next((r for w, r in KEYWORDS.items() if w in od), "living room") for k, od in steps}
+        rooms = {k: _room_of(od) for k, od in steps}
         ranking = sorted(rooms, key=lambda k: (PREFERENCE.index(rooms[k]), int(k)))
         return "```json\n" + json.dumps({"rooms": rooms, "ranking": [int(k) for k in ranking]}) + "\n```"
-    steps = re.findall(r"^Step (\d+): (.*)$", prompt, re.MULTILINE)
-    ranked = sorted(steps, key=lambda s: (PREFERENCE.index(s[1]) if s[1] in PREFERENCE else 99, int(s[0])))
-    return "Here is the ranking:\n" + "\n".join(f"{i}. {room} from Step {k}" for i, (k, room) in enumerate(ranked, 1))
+    # The paper's ranking prompt: the rooms are the model's own earlier answers (Steps 1..N).
+    answers = [text for role, text in turns[:-1] if role in ("assistant", "model")]
+    if not answers:
+        return "Hello."
+    rooms = [next((r for r in PREFERENCE if f"**{r}**" in a), "living room") for a in answers]
+    ranked = sorted(enumerate(rooms, 1), key=lambda s: (PREFERENCE.index(s[1]), s[0]))
+    return ("\n".join(f"Step {k}: {room}" for k, room in enumerate(rooms, 1)) + "\n\n" + ranked[0][1] + "\n\n"
+            + "\n".join(f"{i}. {room} from Step {k}" for i, (k, room) in enumerate(ranked, 1)))
 
 
 @dataclass
@@ -97,10 +107,10 @@ class Script:
         return self.steps.pop(0) if self.steps else "ok"
 
 
-def _prompt_text(body: dict, provider: str) -> str:
+def _turns(body: dict, provider: str) -> list[tuple[str, str]]:
     if provider == "openai":
-        return body["messages"][-1]["content"]
-    return body["contents"][-1]["parts"][0]["text"]
+        return [(m["role"], m["content"]) for m in body["messages"] if m["role"] != "system"]
+    return [(c["role"], c["parts"][0]["text"]) for c in body["contents"]]
 
 
 def fake_llm(provider: str, script: Script) -> Starlette:
@@ -117,7 +127,7 @@ def fake_llm(provider: str, script: Script) -> Starlette:
                                 status_code=step, headers=headers)
         if isinstance(step, float):
             await asyncio.sleep(step)
-        text = script.answer if script.answer is not None else scripted_answer(_prompt_text(body, provider))
+        text = script.answer if script.answer is not None else scripted_answer(_turns(body, provider))
         if provider == "openai":
             return JSONResponse({"id": "chatcmpl-1", "object": "chat.completion", "model": body["model"],
                                  "choices": [{"index": 0, "finish_reason": "stop",

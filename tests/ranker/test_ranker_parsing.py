@@ -82,3 +82,45 @@ def test_compact_answer(answer: str, rooms: dict[int, str], steps: list[int]) ->
     found, parsed = parsing.read_compact(answer, 3, CATEGORIES)
     assert found == rooms
     assert parsed.steps == steps
+
+
+PAPER_ANSWER = """Step 1: kitchen
+Step 2: bedroom
+Step 3: kitchen
+Step 4: bathroom
+Step 5: bedroom
+Step 6: kitchen
+Step 7: living-room
+Step 8: living-room
+
+living-room
+
+1. living-room from Step 7
+2. living-room from Step 8
+3. bedroom from Step 2
+4. bedroom from Step 5
+5. kitchen from Step 1
+6. kitchen from Step 3
+7. kitchen from Step 6
+8. bathroom from Step 4"""
+"""The paper's Figures "Output of Step 11", "Output of Step 12" and "Output of Step 13", as one answer."""
+
+
+def test_the_papers_three_outputs_are_read_apart() -> None:
+    split = parsing.split_paper_answer(PAPER_ANSWER, CATEGORIES)
+    assert split.listed == {1: "kitchen", 2: "bedroom", 3: "kitchen", 4: "bathroom", 5: "bedroom", 6: "kitchen",
+                            7: "living room", 8: "living room"}
+    assert split.most_likely == "living room"
+    rooms = [split.listed[k] for k in range(1, 9)]
+    parsed = parsing.read_paper_ranking(PAPER_ANSWER, 8, rooms, CATEGORIES)
+    assert [s + 1 for s in parsed.steps] == [7, 8, 2, 5, 1, 3, 6, 4] and not parsed.inferred
+    # With the listing as a bulleted list, a plain reading would take it for the ranking.
+    bulleted = PAPER_ANSWER.replace("Step ", "- Step ", 8)
+    assert [s + 1 for s in parsing.read_ranking(bulleted, 8, rooms, CATEGORIES).steps] == list(range(1, 9))
+    assert [s + 1 for s in parsing.read_paper_ranking(bulleted, 8, rooms, CATEGORIES).steps] == [7, 8, 2, 5, 1, 3, 6, 4]
+
+
+def test_a_ranking_given_as_step_lines_only_is_still_read() -> None:
+    answer = "Step 3: bathroom\nStep 1: bedroom\nStep 2: kitchen"
+    parsed = parsing.read_paper_ranking(answer, 3, ["bedroom", "kitchen", "bathroom"], CATEGORIES)
+    assert [s + 1 for s in parsed.steps] == [3, 1, 2]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -15,20 +16,48 @@ QUERY = Query(target="toilet", room_categories=PAPER_ROOMS, style="paper",
               candidates=(Candidate("a", ("bed", "pillow")), Candidate("b", ())))
 
 
+FIGURES = (Path(__file__).parent / "data" / "paper_prompt_figures.tex").read_text()
+"""The three figures of the paper's §"Prompt Design", copied unchanged from lgr-paper.tex."""
+
+
+def figure(label: str) -> str:
+    """The text of the lstlisting of the figure labelled `label`, without the figure's indentation."""
+    block = FIGURES[:FIGURES.index("\\label{" + label + "}")].rsplit("\\begin{lstlisting}", 1)[1]
+    lines = block.split("\n")[1:]
+    lines = lines[:next(i for i, line in enumerate(lines) if "\\end{lstlisting}" in line)]
+    return "\n".join(line[4:] for line in lines)
+
+
 def test_paper_classification_prompt_is_the_papers() -> None:
     paper = load_prompts()["paper"]
-    assert paper.classify == "The detected objects are: {od}. Which room category from {rlc} is most likely?"
+    assert figure("fig:prompt_category") == '{"' + paper.classify + '"}'
+    assert json.loads(figure("fig:room_categories")) == list(PAPER_ROOMS)
     assert paper.classify_prompt(("bed", "pillow"), PAPER_ROOMS) == (
-        "The detected objects are: bed, pillow. Which room category from [bathroom, bedroom, reception room, "
-        "laundry room, kitchen, home office, living room, wall] is most likely?")
+        'The detected objects are: bed, pillow. Which room category from ["bathroom", "bedroom", "reception room", '
+        '"laundry room", "kitchen", "home office", "living room", "wall"] is most likely?')
     assert paper.classify_prompt((), PAPER_ROOMS).startswith("The detected objects are: nothing.")
 
 
-def test_ranking_prompts_list_the_steps() -> None:
-    book = load_prompts()
-    ranking = book["paper"].rank_prompt(QUERY, ("bedroom", "wall"))
-    assert "Step 1: bedroom\nStep 2: wall" in ranking and '"1. <room> from Step <k>"' in ranking
-    compact = book["compact"].rank_prompt(QUERY)
+def test_paper_ranking_prompt_is_the_papers_word_for_word() -> None:
+    paper = load_prompts()["paper"]
+    assert paper.rank.replace("{n}", "{len(responses)}") == figure("fig:ranking_prompt")
+    text = paper.rank_prompt(QUERY, ("bedroom", "wall"))
+    assert 'where a "toilet" (defined in step 11)' in text and "All 2 steps must be ranked from 1 to 2" in text
+    assert "### Important Rules:" in text and "### Expected Output:" in text and "2. [Location from Step W]" in text
+
+
+def test_paper_style_is_one_conversation_in_the_papers_order() -> None:
+    paper = load_prompts()["paper"]
+    turns = paper.conversation(QUERY, ["It is a bedroom.", "wall"])
+    assert [t["role"] for t in turns] == ["user", "assistant", "user", "assistant", "user"]
+    assert turns[0]["content"] == paper.classify_prompt(("bed", "pillow"), PAPER_ROOMS)
+    assert turns[1]["content"] == "It is a bedroom." and turns[3]["content"] == "wall"
+    assert turns[2]["content"].startswith("The detected objects are: nothing.")
+    assert turns[4]["content"] == paper.rank_prompt(QUERY)
+
+
+def test_compact_prompt_lists_the_steps() -> None:
+    compact = load_prompts()["compact"].rank_prompt(QUERY)
     assert "Step 1: bed, pillow\nStep 2: nothing" in compact and '{"rooms": {"1": "<room>"' in compact
 
 

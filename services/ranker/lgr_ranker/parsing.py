@@ -207,6 +207,58 @@ def _from_room_names(text: str, n: int, rooms: Sequence[str], categories: Sequen
     return parsed
 
 
+_STEP_LISTING = re.compile(r"^\s*(?:[-*•+]\s*)?(?:\*\*)?\s*step\s*#?\s*(\d{1,3})\s*(?:\*\*)?\s*[:=\-–]\s*(.*)$",
+                           re.IGNORECASE)
+
+
+@dataclass
+class PaperAnswer:
+    """The paper's ranking answer in its three parts: Step 11 ("Step K: room" lines: the rooms
+    the model restates), Step 12 (the most likely room for the target) and Step 13 (the
+    ranking text, read by `read_ranking`)."""
+
+    listed: dict[int, str]
+    """Step number (1-based) -> the room category named on its "Step K:" line."""
+    most_likely: str | None
+    ranking: str
+
+
+def split_paper_answer(text: str, categories: Sequence[str]) -> PaperAnswer:
+    """Step 11's "Step K: room" lines are taken out (they would read as a ranking in step
+    order); the first room named on a line before the first enumerated line that remains is
+    Step 12's answer; what remains is the ranking."""
+    text = strip_thinking(text)
+    listed: dict[int, str] = {}
+    rest: list[str] = []
+    for line in text.splitlines():
+        match = _STEP_LISTING.match(line)
+        if match:
+            mentions = room_mentions(match.group(2), categories)
+            if mentions:
+                listed.setdefault(int(match.group(1)), mentions[0][1])
+            continue
+        rest.append(line)
+    most_likely = None
+    for line in rest:
+        if _ENUMERATED.match(line):
+            break
+        mentions = room_mentions(line, categories)
+        if mentions:
+            most_likely = mentions[0][1]
+            break
+    return PaperAnswer(listed=listed, most_likely=most_likely, ranking="\n".join(rest))
+
+
+def read_paper_ranking(text: str, n: int, rooms: Sequence[str], categories: Sequence[str]) -> ParsedRanking:
+    """Step 13 of a paper-style answer: the ranking read from what remains once Step 11's
+    listing is taken out; when nothing remains to read (a model that answered the ranking as
+    "Step K: room" lines), from the whole answer."""
+    parsed = read_ranking(split_paper_answer(text, categories).ranking, n, rooms, categories)
+    if not parsed.steps:
+        parsed = read_ranking(text, n, rooms, categories)
+    return parsed
+
+
 def parse_room(text: str, categories: Sequence[str]) -> str | None:
     """The room category a classification answer names: a JSON `room` field, else the first
     category mentioned. None when it names none."""

@@ -36,6 +36,8 @@ class Query:
     candidates: tuple[Candidate, ...]
     room_categories: tuple[str, ...]
     style: PromptStyle
+    debug: bool = False
+    """Keep the model's raw answers (`RankOutcome.raw`); not part of the cache key."""
 
     def material(self) -> dict[str, object]:
         """Everything that determines the answer, as JSON-ready values (for the cache key)."""
@@ -63,6 +65,16 @@ def normalise(request: RankRequest, default_style: PromptStyle) -> Query:
 
 
 @dataclass(frozen=True)
+class StepText:
+    """One raw model answer of a chat backend: which step (`classify`, `rank`, `compact`, ...)
+    and, for a classification, which candidate it was asked for."""
+
+    step: str
+    text: str
+    candidate: str | None = None
+
+
+@dataclass(frozen=True)
 class RankOutcome:
     """What a backend answers for a query: candidate indexes best first (a permutation), the
     room category of each candidate (in candidate order), how the answer was parsed, and how
@@ -72,6 +84,8 @@ class RankOutcome:
     rooms: tuple[str, ...]
     parse: ParseInfo
     llm_calls: int
+    raw: tuple[StepText, ...] = ()
+    """The model's raw answers, in the order asked (only when the query asked for debug)."""
 
     def __post_init__(self) -> None:
         if sorted(self.order) != list(range(len(self.rooms))):

@@ -51,15 +51,25 @@ async def test_paper_flow_over_the_wire(provider: str) -> None:
     assert response.rooms == {"north": "bedroom", "east": "kitchen", "south": "bathroom", "west": "wall"}
     assert response.parse.status == "ok" and response.llm_calls == 5
     assert again.cached and len(script.requests) == 5  # the cached answer asked no model
-    prompts = [_prompt(provider, r["body"]) for r in script.requests]
-    assert ("The detected objects are: bed, pillow. Which room category from [bathroom, bedroom, reception room, "
-            "laundry room, kitchen, home office, living room, wall] is most likely?") in prompts
+    prompts = [_turns(provider, r["body"])[-1][1] for r in script.requests]
+    assert ('The detected objects are: bed, pillow. Which room category from ["bathroom", "bedroom", '
+            '"reception room", "laundry room", "kitchen", "home office", "living room", "wall"] is most likely?') in prompts
     assert "The detected objects are: nothing. Which room category" in " ".join(prompts)
-    assert "Step 3: bathroom" in prompts[-1] and "Step 4: wall" in prompts[-1]
+    # The ranking call is one conversation in the paper's order: each view's classification
+    # prompt and the model's answer, in step order, then the paper's ranking prompt.
+    turns = _turns(provider, script.requests[-1]["body"])
+    assistant = "assistant" if provider == "openai" else "model"
+    assert [role for role, _ in turns] == ["user", assistant] * 4 + ["user"]
+    assert turns[0][1].startswith("The detected objects are: bed, pillow.") and "**bedroom**" in turns[1][1]
+    assert turns[4][1].startswith("The detected objects are: sink, toilet.") and "**bathroom**" in turns[5][1]
+    assert turns[-1][1].startswith("Now, could you please list all the selected locations from Step 1")
+    assert 'a "toilet" (defined in step 11)' in turns[-1][1] and "All 4 steps must be ranked from 1 to 4" in turns[-1][1]
 
 
-def _prompt(provider: str, body: dict) -> str:
-    return body["messages"][-1]["content"] if provider == "openai" else body["contents"][-1]["parts"][0]["text"]
+def _turns(provider: str, body: dict) -> list[tuple[str, str]]:
+    if provider == "openai":
+        return [(m["role"], m["content"]) for m in body["messages"]]
+    return [(c["role"], c["parts"][0]["text"]) for c in body["contents"]]
 
 
 async def test_openai_request_shape() -> None:

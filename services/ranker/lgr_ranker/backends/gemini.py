@@ -1,7 +1,7 @@
 """`gemini`: Google's Gemini `generateContent` REST API (the paper used Gemini).
 
     POST {base_url}/v1beta/models/{model}:generateContent      x-goog-api-key: {api_key}
-    {"contents": [{"role": "user", "parts": [{"text": prompt}]}],
+    {"contents": [{"role": "user"|"model", "parts": [{"text": prompt}]}, ...],
      "systemInstruction": {"parts": [{"text": system}]}, "generationConfig": {"temperature": 0}}
     -> {"candidates": [{"content": {"parts": [{"text": "..."}]}}]}
 
@@ -35,8 +35,14 @@ class GeminiChat:
                    api_key=config.api_key)
 
     async def complete(self, prompt: str, system: str = "") -> str:
-        payload: dict = {"contents": [{"role": "user", "parts": [{"text": prompt}]}],
-                         "generationConfig": {"temperature": 0}}
+        return await self.chat([{"role": "user", "content": prompt}], system)
+
+    async def chat(self, turns: list[dict[str, str]], system: str = "") -> str:
+        """One answer to a conversation of user/assistant turns (Gemini calls the assistant
+        `model`)."""
+        contents = [{"role": "model" if t["role"] == "assistant" else "user", "parts": [{"text": t["content"]}]}
+                    for t in turns]
+        payload: dict = {"contents": contents, "generationConfig": {"temperature": 0}}
         if system:
             payload["systemInstruction"] = {"parts": [{"text": system}]}
         body = await self._post(self.url, json=payload, headers=self._headers)

@@ -2,7 +2,7 @@
 Ollama (`/v1`), llama.cpp's server, LM Studio.
 
     POST {base_url}/chat/completions   Authorization: Bearer {api_key} (omitted without a key)
-    {"model", "messages": [{"role": "system"|"user", "content"}], "temperature": 0, "seed": 0}
+    {"model", "messages": [{"role": "system"|"user"|"assistant", "content"}], "temperature": 0, "seed": 0}
     -> {"choices": [{"message": {"content": "..."}}]}
 """
 
@@ -30,7 +30,12 @@ class OpenAIChat:
                    api_key=config.api_key)
 
     async def complete(self, prompt: str, system: str = "") -> str:
-        messages = ([{"role": "system", "content": system}] if system else []) + [{"role": "user", "content": prompt}]
+        return await self.chat([{"role": "user", "content": prompt}], system)
+
+    async def chat(self, turns: list[dict[str, str]], system: str = "") -> str:
+        """One answer to a conversation of user/assistant turns (the last is the user's)."""
+        messages = ([{"role": "system", "content": system}] if system else []) + [
+            {"role": t["role"], "content": t["content"]} for t in turns]
         # temperature 0 and a fixed seed: as repeatable as the server allows.
         body = await self._post(self.url, json={"model": self.model, "messages": messages, "temperature": 0,
                                                 "seed": 0}, headers=self._headers)
