@@ -133,6 +133,44 @@ async def test_backend_failure_is_503_with_retry_after() -> None:
     assert reply.json()["error"]["code"] == "backend"
 
 
+async def test_debug_returns_the_raw_model_text_of_each_step() -> None:
+    """`debug: true`: each classification answer (by candidate) and the ranking answer, with the
+    prompt style; computed afresh even when cached; without it, no `debug` key at all."""
+    from tests.ranker.ranker_support import Script, chat_backend, fake_llm
+
+    script = Script()
+    async with serving(fake_llm("openai", script)) as llm:
+        backend = chat_backend("openai", llm)
+        async with serving(app_for(backend)) as url, httpx.AsyncClient(base_url=url) as client:
+            plain = await client.post("/v1/rank", json=BODY)
+            debug = await client.post("/v1/rank", json={**BODY, "debug": True})
+            compact = await client.post("/v1/rank", json={**BODY, "debug": True, "prompt_style": "compact"})
+            schema = (await client.get("/openapi.json")).json()
+        await backend.close()
+    assert plain.status_code == 200 and "debug" not in plain.json()
+    RankResponse.model_validate(plain.json())  # the contract's shape, unchanged
+    body = debug.json()
+    assert body["cached"] is False and body["ranking"] == plain.json()["ranking"] and body["llm_calls"] == 3
+    steps = body["debug"]["steps"]
+    assert body["debug"]["prompt_style"] == "paper"
+    assert [(s["step"], s["candidate"]) for s in steps] == [("classify", "v0"), ("classify", "v1"), ("rank", None)]
+    assert "**bedroom**" in steps[0]["text"] and "**bathroom**" in steps[1]["text"]
+    assert "1. bathroom from Step 2" in steps[2]["text"]
+    assert len(script.requests) == 7  # 3 calls for the plain request, 3 again for the debug one, 1 compact
+    assert compact.json()["debug"]["prompt_style"] == "compact"
+    assert [s["step"] for s in compact.json()["debug"]["steps"]] == ["compact"]
+    operation = schema["paths"]["/v1/rank"]["post"]
+    assert operation["responses"]["200"]["content"]["application/json"]["example"]["debug"]["steps"]
+    request_schema = schema["components"]["schemas"][operation["requestBody"]["content"]["application/json"]["schema"]["$ref"].rsplit("/", 1)[1]]
+    assert request_schema["examples"][0]["debug"] is True and "debug" in request_schema["properties"]
+
+
+async def test_debug_with_the_embedding_backend_has_no_model_text(embedding_backend) -> None:
+    async with serving(app_for(embedding_backend)) as url, httpx.AsyncClient(base_url=url) as client:
+        reply = await client.post("/v1/rank", json={**BODY, "debug": True})
+    assert reply.json()["debug"] == {"prompt_style": "paper", "steps": []}
+
+
 @pytest.mark.slow
 async def test_sigterm_stops_the_api_cleanly(mesh) -> None:
     port = free_port()

@@ -36,6 +36,7 @@ from lgr_common.metrics import Counters
 
 from lgr_ranker import __version__
 from lgr_ranker.core import Ranker
+from lgr_ranker.messages import EXAMPLE_RESPONSE, RankerRequest, RankerResponse
 from lgr_ranker.queue import JobFailed, JobQueue, QueueUnavailable, new_job_id
 from lgr_ranker.settings import RankerSettings
 from lgr_ranker.worker import open_queue
@@ -191,13 +192,16 @@ def create_app(settings: RankerSettings | None = None, *, counters: Counters | N
         body = {"detail": exc.message, "error": ErrorInfo(code=exc.code, message=exc.message).model_dump(mode="json")}
         return JSONResponse(body, status_code=503, headers={"Retry-After": str(retry)})
 
-    @app.post("/v1/rank", response_model=RankResponse,
+    @app.post("/v1/rank", response_model=RankerResponse,
               summary="Rank candidates for a target (a permutation of the candidate ids, best first)",
-              responses={401: {"description": "Missing or wrong bearer token"},
+              description="`debug: true` adds the raw model text of each step (chat backends) and the prompt "
+                          "style; such a request is computed afresh, never answered from the cache.",
+              responses={200: {"content": {"application/json": {"example": EXAMPLE_RESPONSE}}},
+                         401: {"description": "Missing or wrong bearer token"},
                          413: {"description": "Request body too large"},
                          503: {"description": "No worker answered in time, or the language model is unavailable; "
                                             "see Retry-After"}})
-    async def rank(body: RankRequest, request: Request) -> Response:
+    async def rank(body: RankerRequest, request: Request) -> Response:
         # The state and the token check are read here rather than through dependencies: a cache
         # hit is a fraction of a millisecond, and each dependency costs about as much again.
         started = time.perf_counter()
@@ -208,7 +212,8 @@ def create_app(settings: RankerSettings | None = None, *, counters: Counters | N
         response.latency_ms = round((time.perf_counter() - started) * 1000.0, 3)
         # Serialised here, once: the model is already valid, so FastAPI's response_model pass
         # (validate again, then encode) would only add latency to every cache hit.
-        return Response(response.model_dump_json(), media_type="application/json")
+        wire = response.to_json() if isinstance(response, RankerResponse) else response.model_dump_json()
+        return Response(wire, media_type="application/json")
 
     @app.get("/healthz", summary="Liveness: the process answers")
     async def healthz() -> dict[str, str]:
@@ -282,7 +287,7 @@ async def _rank(state: RankerState, body: RankRequest) -> RankResponse:
         return hit
     job_id = new_job_id(body)
     try:
-        if body.request_id:
+        if body.request_id and not getattr(body, "debug", False):
             earlier = await state.queue.result(job_id)
             if isinstance(earlier, RankResponse):
                 return earlier

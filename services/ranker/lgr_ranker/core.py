@@ -24,6 +24,7 @@ from lgr_common.store import open_store
 
 from lgr_ranker.backends import RankerBackend, build_backend
 from lgr_ranker.cache import RankCache, cache_key
+from lgr_ranker.messages import DebugInfo, RankerResponse, StepAnswer
 from lgr_ranker.query import Query, RankOutcome, normalise
 from lgr_ranker.settings import RankerConfig, RankerSettings
 
@@ -81,7 +82,10 @@ class Ranker:
             await self.cache.close()
 
     def query(self, request: RankRequest) -> Query:
-        return normalise(request, self.prompt_style)
+        query = normalise(request, self.prompt_style)
+        if getattr(request, "debug", False):
+            query = Query(query.target, query.candidates, query.room_categories, query.style, debug=True)
+        return query
 
     def key(self, query: Query) -> str:
         return cache_key(self.backend.name, self.backend.fingerprint, query)
@@ -90,7 +94,7 @@ class Ranker:
         """The cached answer for a request, or None (used by the API before queueing a job)."""
         started = time.perf_counter()
         query = self.query(request)
-        if self.cache is None:
+        if self.cache is None or query.debug:  # a debug request wants this call's model text
             return None
         hit = await self.cache.get(self.key(query))
         if hit is None:
@@ -109,6 +113,7 @@ class Ranker:
         return self._respond(request, query, outcome, cached=True, started=started)
 
     async def rank(self, request: RankRequest) -> RankResponse:
+        """The answer; a `RankerResponse` carrying `debug` when the request asked for it."""
         started = time.perf_counter()
         with log_context(request=request.request_id):
             hit = await self.cached(request)
@@ -133,6 +138,14 @@ class Ranker:
 
     def _respond(self, request: RankRequest, query: Query, outcome: RankOutcome, *, cached: bool,
                  started: float) -> RankResponse:
+        response = self._response(request, query, outcome, cached=cached, started=started)
+        if not query.debug:
+            return response
+        steps = [StepAnswer(step=t.step, candidate=t.candidate, text=t.text) for t in outcome.raw]
+        return RankerResponse(**dict(response), debug=DebugInfo(prompt_style=query.style, steps=steps))
+
+    def _response(self, request: RankRequest, query: Query, outcome: RankOutcome, *, cached: bool,
+                  started: float) -> RankResponse:
         ids = [c.id for c in query.candidates]
         ranking = [ids[i] for i in outcome.order]
         latency_s = time.perf_counter() - started

@@ -38,6 +38,8 @@ from redis.exceptions import RedisError, ResponseError
 from lgr_common.errors import ErrorInfo, TransportError
 from lgr_common.messages.ranking import RankRequest, RankResponse
 
+from lgr_ranker.messages import RankerResponse
+
 log = logging.getLogger(__name__)
 STREAM = "lgr:ranker:jobs"
 GROUP = "workers"
@@ -83,7 +85,7 @@ def _decode(raw: bytes) -> RankResponse | JobFailed:
     data = json.loads(raw)
     if "error" in data:
         return JobFailed(ErrorInfo.model_validate(data["error"]), data.get("retry_after_s"))
-    return RankResponse.model_validate(data)
+    return RankerResponse.model_validate(data)
 
 
 class JobQueue:

@@ -19,11 +19,12 @@ from pydantic import ValidationError
 
 from lgr_common.errors import BackendError, ContractError
 from lgr_common.logs import log_context
-from lgr_common.messages.ranking import RankRequest, RankResponse
+from lgr_common.messages.ranking import RankResponse
 from lgr_common.metrics import Counters
 from lgr_common.store import redis_client
 
 from lgr_ranker.core import Ranker
+from lgr_ranker.messages import RankerRequest
 from lgr_ranker.queue import Job, JobFailed, JobQueue, QueueUnavailable, sleep_or_stop
 
 log = logging.getLogger(__name__)
@@ -84,7 +85,7 @@ class Worker:
                 await self.queue.acknowledge(job)
                 return
             try:
-                request = RankRequest.model_validate_json(job.request)
+                request = RankerRequest.model_validate_json(job.request)
             except ValidationError as exc:
                 self.counters.inc("jobs_failed", reason="invalid")
                 log.error("job %s carries an invalid request: %s", job.job_id, exc)
