@@ -344,6 +344,85 @@ def houses(path: Path = HOUSE_VIEWS) -> dict:
     return result
 
 
+def prompt_costs(path: Path = HOUSE_VIEWS, limit: int = 60) -> None:
+    """Calls, tokens sent and parse status per viewpoint of the `openai` backend, `paper` vs
+    `compact`, against the tests' canned OpenAI-compatible server (tests/ranker/ranker_support):
+    the scripted model (a well-behaved answer to each prompt) and the messy corpus (each ranking
+    or compact call answered by the next answer of tests/ranker/data/ranking_answers.json; the
+    classifications by the scripted model). Tokens are counted with Gemma 3's tokenizer when
+    llama-cpp-python and the model are installed, else estimated as characters / 4. The first
+    `limit` viewpoints' first target are used.
+    """
+    from starlette.applications import Starlette
+    from starlette.requests import Request
+    from starlette.responses import JSONResponse
+    from starlette.routing import Route
+
+    from lgr_common.messages import RankRequest
+
+    from lgr_ranker import Ranker
+    from tests.ranker.ranker_support import chat_backend, scripted_answer, serving
+
+    count_tokens, tokenizer = _token_counter()
+    data = json.loads(path.read_text())
+    corpus = [c["answer"] for c in json.loads((DATA / "ranking_answers.json").read_text())["cases"]]
+    requests = [RankRequest.model_validate({"target": next(iter(vp["target_rooms"])), "room_categories":
+                                            data["room_categories"], "candidates": [
+        {"id": f"v{k}", "objects": v["objects"]} for k, v in enumerate(vp["views"])]})
+        for vp in data["viewpoints"] if vp["target_rooms"]][:limit]
+
+    def app(mode: str, log_: list[list[dict]]) -> Starlette:
+        state = {"next": 0}
+
+        async def answer(request: Request) -> JSONResponse:
+            body = await request.json()
+            log_.append(body["messages"])
+            turns = [(m["role"], m["content"]) for m in body["messages"] if m["role"] != "system"]
+            if mode == "corpus" and not turns[-1][1].startswith("The detected objects are:"):
+                text = corpus[state["next"] % len(corpus)]
+                state["next"] += 1
+            else:
+                text = scripted_answer(turns)
+            return JSONResponse({"choices": [{"index": 0, "message": {"role": "assistant", "content": text}}]})
+
+        return Starlette(routes=[Route("/v1/chat/completions", answer, methods=["POST"])])
+
+    async def run(style: str, mode: str) -> dict:
+        sent: list[list[dict]] = []
+        statuses: dict[str, int] = {}
+        async with serving(app(mode, sent)) as url:
+            backend = chat_backend("openai", url)
+            ranker = Ranker(backend, None)
+            for request in requests:
+                response = await ranker.rank(request.model_copy(update={"prompt_style": style}))
+                statuses[response.parse.status] = statuses.get(response.parse.status, 0) + 1
+            await backend.close()
+        tokens = sum(count_tokens("\n".join(m["content"] for m in messages)) for messages in sent)
+        chars = sum(len(m["content"]) for messages in sent for m in messages)
+        return {"style": style, "answers": mode, "calls_per_viewpoint": len(sent) / len(requests),
+                "tokens_per_viewpoint": tokens / len(requests), "chars_per_viewpoint": chars / len(requests),
+                "parse": {k: round(v / len(requests), 4) for k, v in sorted(statuses.items())}}
+
+    for mode in ("scripted", "corpus"):
+        for style in ("paper", "compact"):
+            result = asyncio.run(run(style, mode))
+            emit(f"ranker_prompt_{style}_{mode}_tokens", result["tokens_per_viewpoint"], "tokens/viewpoint",
+                 calls=result["calls_per_viewpoint"], chars=round(result["chars_per_viewpoint"], 1),
+                 parse=result["parse"], tokenizer=tokenizer, viewpoints=len(requests))
+
+
+def _token_counter():
+    """Gemma 3's tokenizer (vocabulary only) when the `llm` extra is installed, else chars / 4."""
+    try:
+        from lgr_ranker.backends.llm import model_path
+        import llama_cpp
+
+        model = llama_cpp.Llama(model_path=str(model_path()), vocab_only=True, verbose=False)
+        return (lambda text: len(model.tokenize(text.encode(), add_bos=False, special=False))), "gemma3"
+    except ImportError:
+        return (lambda text: (len(text) + 3) // 4), "chars/4"
+
+
 def make_cases(out: Path = HOUSE_VIEWS, poses_per_house: int = 12, seed: int = 0) -> None:
     """Writes the house-view cases from the simulator's ground truth, never from the scene priors.
 
@@ -424,6 +503,9 @@ def main(parts: list[str]) -> None:
     (alone) writes the house-view cases."""
     if parts == ["cases"]:
         make_cases()
+        return
+    if parts == ["prompts"]:
+        prompt_costs()
         return
     chosen = set(parts) or {"accuracy", "houses", "inprocess", "cache", "workers"}
     if "accuracy" in chosen:

@@ -15,13 +15,14 @@ from pydantic import Field, SecretStr, field_validator
 
 from lgr_common.settings import LgrSettings
 
-BackendName = Literal["embedding", "openai", "gemini"]
+BackendName = Literal["embedding", "openai", "gemini", "llm"]
 PromptStyleName = Literal["paper", "compact"]
 
 DEFAULT_MODELS: dict[str, str] = {
     "embedding": "all-MiniLM-L6-v2",
     "openai": "gpt-4o-mini",
     "gemini": "gemini-2.0-flash",
+    "llm": "gemma-3-270m-q4_k_m",
 }
 DEFAULT_BASE_URLS: dict[str, str] = {
     "openai": "https://api.openai.com/v1",
@@ -44,6 +45,11 @@ class RankerSettings(LgrSettings):
     """A folder with `paper.toml` / `compact.toml` replacing the packaged prompt templates."""
     ranker_rooms_file: Path | None = None
     """A TOML file replacing the embedding backend's packaged room descriptions."""
+    ranker_model_path: Path | None = None
+    """`llm` backend: the GGUF model file (written there from the package if missing); None: the
+    user cache (`~/.cache/lgr/gemma-3-270m-q4_k_m.gguf`)."""
+    ranker_llm_file: Path | None = None
+    """A TOML file replacing the `llm` backend's packaged templates (`backends/llm.toml`)."""
     ranker_room_weight: Annotated[float, Field(ge=0, le=1)] = 0.7
     """Embedding backend: weight of target-to-room affinity against target-to-object affinity."""
     ranker_room_temperature: Annotated[float, Field(gt=0, le=10)] = 0.1
@@ -83,7 +89,7 @@ class RankerSettings(LgrSettings):
     """With Redis unreachable, the API ranks inline (without cache) instead of answering 503."""
 
     @field_validator("ranker_model", "ranker_base_url", "ranker_api_key", "ranker_auth_token",
-                     "ranker_prompts_dir", "ranker_rooms_file", mode="before")
+                     "ranker_prompts_dir", "ranker_rooms_file", "ranker_model_path", "ranker_llm_file", mode="before")
     @classmethod
     def _empty_is_none(cls, value: Any) -> Any:
         return None if value == "" else value
@@ -100,6 +106,8 @@ class RankerConfig:
     prompt_style: PromptStyleName = "paper"
     prompts_dir: Path | None = None
     rooms_file: Path | None = None
+    model_path: Path | None = None
+    llm_file: Path | None = None
     room_weight: float = 0.7
     room_temperature: float = 0.1
     torch_threads: int = 1
@@ -126,6 +134,8 @@ class RankerConfig:
             prompt_style=settings.ranker_prompt_style,
             prompts_dir=settings.ranker_prompts_dir,
             rooms_file=settings.ranker_rooms_file,
+            model_path=settings.ranker_model_path,
+            llm_file=settings.ranker_llm_file,
             room_weight=settings.ranker_room_weight,
             room_temperature=settings.ranker_room_temperature,
             torch_threads=settings.ranker_torch_threads,

@@ -2,6 +2,7 @@
 
     RankerBackend            the protocol: rank a normalised Query -> RankOutcome
     ├── EmbeddingBackend     `embedding` (default, offline): all-MiniLM-L6-v2 sentence embeddings
+    ├── LlmBackend           `llm` (offline, extra `[llm]`): Gemma 3 270M on llama.cpp, scored from logits
     └── ChatBackend          the paper's prompt flow over a chat model, with parsing and repair
         ├── OpenAIChat       `openai`: any OpenAI-compatible /chat/completions server
         └── GeminiChat       `gemini`: Google's generateContent REST API
@@ -44,6 +45,10 @@ def build_backend(config: RankerConfig, counters: Counters | None = None) -> Ran
         from lgr_ranker.backends.embedding import EmbeddingBackend
 
         return EmbeddingBackend.from_config(config)
+    if config.backend == "llm":
+        from lgr_ranker.backends.llm import LlmBackend
+
+        return LlmBackend.from_config(config)
     from lgr_ranker.backends.chat import ChatBackend
     from lgr_ranker.prompts import load_prompts
 
@@ -56,6 +61,6 @@ def build_backend(config: RankerConfig, counters: Counters | None = None) -> Ran
 
         client = GeminiChat.from_config(config, counters)
     else:
-        raise ValueError(f"unknown ranker backend {config.backend!r}; expected embedding, openai or gemini")
+        raise ValueError(f"unknown ranker backend {config.backend!r}; expected embedding, llm, openai or gemini")
     return ChatBackend(client, load_prompts(config.prompts_dir), counters,
                        max_parallel_calls=config.max_parallel_calls)
