@@ -21,6 +21,7 @@ $(STAMP): $(PYPROJECTS) Makefile
 	$(PIP) install -q "torch==2.13.0"
 	$(PIP) install -q $(addprefix -e ,$(PACKAGES)) -r requirements-dev.txt
 	$(PIP) install -q -e "services/mapper[bench]" -e "services/navigator[bench]"
+	CMAKE_ARGS="-DGGML_NATIVE=OFF -DGGML_AVX=ON -DGGML_AVX2=ON -DGGML_FMA=ON -DGGML_F16C=ON -DGGML_AVX512=OFF" $(PIP) install -q -e "services/ranker[llm]"
 	touch $(STAMP)
 
 demo: $(STAMP)

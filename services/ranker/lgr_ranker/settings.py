@@ -67,6 +67,9 @@ class RankerSettings(LgrSettings):
     """Consecutive failed calls that open the circuit breaker."""
     ranker_breaker_reset_s: Annotated[float, Field(gt=0)] = 30.0
     ranker_max_parallel_calls: Annotated[int, Field(ge=1, le=64)] = 8
+    ranker_max_tokens: Annotated[int, Field(ge=1, le=65536)] | None = None
+    """Chat backends: the most tokens one answer may have (`max_tokens` / `maxOutputTokens`);
+    None: the server's default (a base model may otherwise write until its context is full)."""
 
     ranker_cache_ttl_s: Annotated[float, Field(gt=0)] = 7 * 24 * 3600.0
     ranker_cache_items: Annotated[int, Field(ge=1)] = 100_000
@@ -119,6 +122,7 @@ class RankerConfig:
     breaker_failures: int = 5
     breaker_reset_s: float = 30.0
     max_parallel_calls: int = 8
+    max_tokens: int | None = None
     cache_ttl_s: float = 7 * 24 * 3600.0
     cache_items: int = 100_000
     redis_url: str | None = None
@@ -147,6 +151,7 @@ class RankerConfig:
             breaker_failures=settings.ranker_breaker_failures,
             breaker_reset_s=settings.ranker_breaker_reset_s,
             max_parallel_calls=settings.ranker_max_parallel_calls,
+            max_tokens=settings.ranker_max_tokens,
             cache_ttl_s=settings.ranker_cache_ttl_s,
             cache_items=settings.ranker_cache_items,
             redis_url=settings.redis_url,

@@ -21,8 +21,10 @@ from lgr_ranker.settings import RankerConfig
 
 
 class GeminiChat:
-    def __init__(self, post: ResilientPost, *, base_url: str, model: str, api_key: str | None = None) -> None:
+    def __init__(self, post: ResilientPost, *, base_url: str, model: str, api_key: str | None = None,
+                 max_tokens: int | None = None) -> None:
         self.name = f"gemini:{model}"
+        self.max_tokens = max_tokens
         self.model = model
         self.url = f"{base_url.rstrip('/')}/v1beta/models/{quote(model, safe='-._')}:generateContent"
         self._post = post
@@ -32,7 +34,7 @@ class GeminiChat:
     def from_config(cls, config: RankerConfig, counters: Counters) -> GeminiChat:
         post = ResilientPost.from_config("gemini", config, counters)
         return cls(post, base_url=config.base_url or "https://generativelanguage.googleapis.com", model=config.model,
-                   api_key=config.api_key)
+                   api_key=config.api_key, max_tokens=config.max_tokens)
 
     async def complete(self, prompt: str, system: str = "") -> str:
         return await self.chat([{"role": "user", "content": prompt}], system)
@@ -43,6 +45,8 @@ class GeminiChat:
         contents = [{"role": "model" if t["role"] == "assistant" else "user", "parts": [{"text": t["content"]}]}
                     for t in turns]
         payload: dict = {"contents": contents, "generationConfig": {"temperature": 0}}
+        if self.max_tokens:
+            payload["generationConfig"]["maxOutputTokens"] = self.max_tokens
         if system:
             payload["systemInstruction"] = {"parts": [{"text": system}]}
         body = await self._post(self.url, json=payload, headers=self._headers)

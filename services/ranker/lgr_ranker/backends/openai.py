@@ -16,8 +16,10 @@ from lgr_ranker.settings import RankerConfig
 
 
 class OpenAIChat:
-    def __init__(self, post: ResilientPost, *, base_url: str, model: str, api_key: str | None = None) -> None:
+    def __init__(self, post: ResilientPost, *, base_url: str, model: str, api_key: str | None = None,
+                 max_tokens: int | None = None) -> None:
         self.name = f"openai:{model}"
+        self.max_tokens = max_tokens
         self.model = model
         self.url = base_url.rstrip("/") + "/chat/completions"
         self._post = post
@@ -27,7 +29,7 @@ class OpenAIChat:
     def from_config(cls, config: RankerConfig, counters: Counters) -> OpenAIChat:
         post = ResilientPost.from_config("openai", config, counters)
         return cls(post, base_url=config.base_url or "https://api.openai.com/v1", model=config.model,
-                   api_key=config.api_key)
+                   api_key=config.api_key, max_tokens=config.max_tokens)
 
     async def complete(self, prompt: str, system: str = "") -> str:
         return await self.chat([{"role": "user", "content": prompt}], system)
@@ -37,8 +39,10 @@ class OpenAIChat:
         messages = ([{"role": "system", "content": system}] if system else []) + [
             {"role": t["role"], "content": t["content"]} for t in turns]
         # temperature 0 and a fixed seed: as repeatable as the server allows.
-        body = await self._post(self.url, json={"model": self.model, "messages": messages, "temperature": 0,
-                                                "seed": 0}, headers=self._headers)
+        payload: dict = {"model": self.model, "messages": messages, "temperature": 0, "seed": 0}
+        if self.max_tokens:
+            payload["max_tokens"] = self.max_tokens
+        body = await self._post(self.url, json=payload, headers=self._headers)
         try:
             content = body["choices"][0]["message"].get("content")
         except (KeyError, IndexError, TypeError, AttributeError):

@@ -1,0 +1,123 @@
+"""The `llm` backend with the real Gemma 3 270M model on llama-cpp-python (the `[llm]` extra,
+installed by `make venv`), and the `openai` backend's paper-style requests sent to
+llama-cpp-python's own OpenAI-compatible server running the same model: the first end-to-end
+check of that backend against a real model."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import subprocess
+import sys
+import time
+
+import httpx
+import numpy as np
+import pytest
+
+llama_cpp = pytest.importorskip(
+    "llama_cpp", reason='llama-cpp-python is not installed: pip install -e "services/ranker[llm]" (make venv does)')
+
+from lgr_common.messages import RankRequest  # noqa: E402
+from lgr_common.metrics import Counters  # noqa: E402
+
+from lgr_ranker import Ranker  # noqa: E402
+from lgr_ranker.backends.chat import ChatBackend  # noqa: E402
+from lgr_ranker.backends.http import CircuitBreaker, ResilientPost, http_client  # noqa: E402
+from lgr_ranker.backends.llm import LlmBackend, model_path  # noqa: E402
+from lgr_ranker.backends.openai import OpenAIChat  # noqa: E402
+from lgr_ranker.prompts import load_prompts  # noqa: E402
+from lgr_ranker.settings import RankerConfig  # noqa: E402
+
+from tests.conftest import free_port  # noqa: E402
+
+VIEWS = [{"id": "north", "objects": ["bed", "pillow"]}, {"id": "east", "objects": ["refrigerator", "stove"]},
+         {"id": "south", "objects": ["toilet", "sink"]}, {"id": "west", "objects": []}]
+
+
+@pytest.fixture(scope="module")
+def llm() -> LlmBackend:
+    backend = LlmBackend.from_config(RankerConfig(backend="llm", model="gemma-3-270m-q4_k_m"))
+    backend._ensure_loaded()
+    return backend
+
+
+def request(target: str = "toilet", **fields) -> RankRequest:
+    return RankRequest.model_validate({"target": target, "candidates": VIEWS, **fields})
+
+
+async def test_the_papers_steps_with_a_real_model(llm: LlmBackend) -> None:
+    ranker = Ranker(llm)
+    response = await ranker.rank(request())
+    assert sorted(response.ranking) == sorted(v["id"] for v in VIEWS)
+    assert set(response.rooms.values()) <= set(request().room_categories)
+    assert response.backend == "llm:gemma-3-270m-q4_k_m" and response.parse.status == "ok"
+    assert response.ranking[0] == "south"  # the view that shows the target
+    # 4 distinct views + the target's room, each one pass at least (more where names share a token)
+    assert response.llm_calls >= 5
+    again = await Ranker(llm).rank(request())
+    assert again.ranking == response.ranking and again.rooms == response.rooms  # deterministic
+    assert again.llm_calls == 0  # every question was asked before (cached per text)
+
+
+def test_room_names_are_scored_from_one_pass_and_shared_tokens_walked(llm: LlmBackend) -> None:
+    scorer = llm._ensure_loaded()
+    rooms = ("bathroom", "bedroom", "living room", "living area")
+    before = scorer.passes
+    scores = scorer.room_logprobs("In a house, a toilet is usually found in the", rooms)
+    assert np.exp(scores).sum() == pytest.approx(1.0)
+    assert scores[2] != scores[3]  # "living" is shared: a second pass tells them apart
+    assert scorer.passes - before == 2
+    first = scorer.room_logprobs("In a house, a toilet is usually found in the", ("bathroom", "bedroom", "kitchen"))
+    assert ("bathroom", "bedroom", "kitchen")[int(np.argmax(first))] == "bathroom"
+
+
+async def test_debug_shows_each_step(llm: LlmBackend) -> None:
+    from lgr_ranker.messages import RankerRequest
+
+    response = await Ranker(llm).rank(RankerRequest.model_validate({"target": "bed", "candidates": VIEWS,
+                                                                    "debug": True}))
+    steps = response.debug.steps
+    assert [s.step for s in steps] == ["classify"] * 4 + ["most_likely_room", "rank"]
+    assert steps[4].text in request().room_categories
+
+
+def _server(port: int) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "llama_cpp.server", "--model", str(model_path()), "--host", "127.0.0.1",
+         "--port", str(port), "--n_ctx", "2048", "--n_threads", "1", "--seed", "0"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+
+
+async def test_openai_backend_against_llama_cpp_server_with_the_same_model() -> None:
+    port = free_port()
+    server = _server(port)
+    try:
+        deadline = time.monotonic() + 120
+        async with httpx.AsyncClient() as client:
+            while True:
+                assert server.poll() is None, server.stderr.read().decode()[-2000:]
+                try:
+                    if (await client.get(f"http://127.0.0.1:{port}/v1/models")).status_code == 200:
+                        break
+                except httpx.TransportError:
+                    pass
+                assert time.monotonic() < deadline, "llama_cpp.server did not start"
+                await asyncio.sleep(0.2)
+        counters = Counters()
+        post = ResilientPost(http_client(120.0), name="openai", counters=counters, retries=0, backoff_s=0.01,
+                             backoff_max_s=0.05, breaker=CircuitBreaker(5, 30.0))
+        chat = OpenAIChat(post, base_url=f"http://127.0.0.1:{port}/v1", model="gemma-3-270m", max_tokens=48)
+        backend = ChatBackend(chat, load_prompts(), counters, max_parallel_calls=1)
+        ranker = Ranker(backend, counters=counters)
+        response = await ranker.rank(request())
+        await backend.close()
+    finally:
+        server.terminate()
+        server.wait(timeout=20)
+    # A 270M base model's answers are what they are; the wire, the conversation and the parser
+    # must still give a permutation with an honest status.
+    assert sorted(response.ranking) == sorted(v["id"] for v in VIEWS)
+    assert response.llm_calls == 5 and response.backend == "openai:gemma-3-270m"
+    assert response.parse.status in ("ok", "repaired", "fallback")
+    assert counters.get("parse_status", status=response.parse.status) == 1
