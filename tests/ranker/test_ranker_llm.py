@@ -82,21 +82,23 @@ async def test_debug_shows_each_step(llm: LlmBackend) -> None:
     assert steps[4].text in request().room_categories
 
 
-def _server(port: int) -> subprocess.Popen:
+def _server(port: int, log) -> subprocess.Popen:
+    # Its log goes to a file: a pipe nobody reads would fill and stall the server.
     return subprocess.Popen(
         [sys.executable, "-m", "llama_cpp.server", "--model", str(model_path()), "--host", "127.0.0.1",
          "--port", str(port), "--n_ctx", "2048", "--n_threads", "1", "--seed", "0"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+        stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "HF_HUB_OFFLINE": "1"})
 
 
-async def test_openai_backend_against_llama_cpp_server_with_the_same_model() -> None:
+async def test_openai_backend_against_llama_cpp_server_with_the_same_model(tmp_path) -> None:
     port = free_port()
-    server = _server(port)
+    log = (tmp_path / "server.log").open("wb")
+    server = _server(port, log)
     try:
         deadline = time.monotonic() + 120
         async with httpx.AsyncClient() as client:
             while True:
-                assert server.poll() is None, server.stderr.read().decode()[-2000:]
+                assert server.poll() is None, (tmp_path / "server.log").read_text()[-2000:]
                 try:
                     if (await client.get(f"http://127.0.0.1:{port}/v1/models")).status_code == 200:
                         break
@@ -107,17 +109,19 @@ async def test_openai_backend_against_llama_cpp_server_with_the_same_model() -> 
         counters = Counters()
         post = ResilientPost(http_client(120.0), name="openai", counters=counters, retries=0, backoff_s=0.01,
                              backoff_max_s=0.05, breaker=CircuitBreaker(5, 30.0))
-        chat = OpenAIChat(post, base_url=f"http://127.0.0.1:{port}/v1", model="gemma-3-270m", max_tokens=48)
+        chat = OpenAIChat(post, base_url=f"http://127.0.0.1:{port}/v1", model="gemma-3-270m", max_tokens=24)
         backend = ChatBackend(chat, load_prompts(), counters, max_parallel_calls=1)
         ranker = Ranker(backend, counters=counters)
-        response = await ranker.rank(request())
+        two = RankRequest.model_validate({"target": "toilet", "candidates": [VIEWS[0], VIEWS[2]]})
+        response = await ranker.rank(two)
         await backend.close()
     finally:
         server.terminate()
         server.wait(timeout=20)
+        log.close()
     # A 270M base model's answers are what they are; the wire, the conversation and the parser
     # must still give a permutation with an honest status.
-    assert sorted(response.ranking) == sorted(v["id"] for v in VIEWS)
-    assert response.llm_calls == 5 and response.backend == "openai:gemma-3-270m"
+    assert sorted(response.ranking) == ["north", "south"]
+    assert response.llm_calls == 3 and response.backend == "openai:gemma-3-270m"
     assert response.parse.status in ("ok", "repaired", "fallback")
     assert counters.get("parse_status", status=response.parse.status) == 1

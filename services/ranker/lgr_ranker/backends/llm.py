@@ -101,6 +101,7 @@ class RoomScorer:
     def __init__(self, model: Any) -> None:
         self.model = model
         self.passes = 0
+        self._vocab = int(model.n_vocab())
         self._names: dict[str, list[int]] = {}
 
     def tokens(self, text: str, bos: bool = True) -> list[int]:
@@ -111,7 +112,8 @@ class RoomScorer:
         self.model.reset()
         self.model.eval(tokens)
         self.passes += 1
-        logits = np.asarray(self.model.scores[self.model.n_tokens - 1], dtype=np.float64)
+        # Without logits_all, llama.cpp keeps one row of logits: the last position's.
+        logits = np.ctypeslib.as_array(self.model._ctx.get_logits(), shape=(self._vocab,)).astype(np.float64)
         top = logits.max()
         return logits - top - np.log(np.exp(logits - top).sum())
 
