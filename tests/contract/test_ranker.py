@@ -49,7 +49,7 @@ async def test_openapi_document(backend) -> None:
     assert request["required"] == ["target", "candidates"]
     assert request["properties"]["candidates"]["maxItems"] == MAX_CANDIDATES
     assert set(request["properties"]) == {"target", "candidates", "room_categories", "rrf_k", "prompt_style",
-                                          "request_id"}
+                                          "request_id", "debug"}
     assert set(RankResponse.model_fields) <= set(schemas["RankResponse"]["properties"])
     assert {"/healthz", "/readyz", "/metrics"} <= set(document["paths"])
 

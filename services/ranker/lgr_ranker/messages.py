@@ -14,8 +14,9 @@ from typing import Literal
 
 from pydantic import ConfigDict, Field
 
+from lgr_common.messages import ranking as contract
 from lgr_common.messages.base import Model
-from lgr_common.messages.ranking import PromptStyle, RankRequest, RankResponse
+from lgr_common.messages.ranking import PromptStyle
 
 EXAMPLE_REQUEST = {
     "target": "<target>",
@@ -34,8 +35,9 @@ EXAMPLE_RESPONSE = {
 }
 
 
-class RankerRequest(RankRequest):
-    """`RankRequest` and `debug`."""
+class RankRequest(contract.RankRequest):
+    """The contract's `RankRequest` and `debug`. Same class name, so the OpenAPI document keeps
+    the contract's schema names (`RankRequest`, `RankResponse`)."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [EXAMPLE_REQUEST]})
 
@@ -57,8 +59,8 @@ class DebugInfo(Model):
     steps: list[StepAnswer] = Field(default_factory=list)
 
 
-class RankerResponse(RankResponse):
-    """`RankResponse` and, only when the request asked for it, `debug`."""
+class RankResponse(contract.RankResponse):
+    """The contract's `RankResponse` and, only when the request asked for it, `debug`."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [EXAMPLE_RESPONSE]})
 
@@ -67,3 +69,8 @@ class RankerResponse(RankResponse):
     def to_json(self) -> str:
         """The wire form: without a `debug` key unless the request asked for one."""
         return self.model_dump_json(exclude={"debug"} if self.debug is None else None)
+
+
+RankerRequest = RankRequest
+"""The ranker's own request (the contract's plus `debug`), by a name that cannot be mistaken."""
+RankerResponse = RankResponse
