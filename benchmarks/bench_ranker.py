@@ -13,6 +13,11 @@
   classification set (tests/ranker/data), beside the one-sentence-per-view text design; and how
   often the top-ranked of 8 views (one per room) shows a room where the target belongs, beside
   the expected rate of a random ranking.
+- `houses`: `ranker_house_room_accuracy` and `ranker_house_hit_rate` of the backend that the
+  `LGR_RANKER_*` settings name, on the house-view cases (tests/ranker/data/house_views.json)
+  that `cases` writes from the simulator's ground truth (see `houses` and `make_cases`).
+- `prompts`: calls, tokens sent and parse status per viewpoint of the `paper` and `compact`
+  styles against the tests' canned OpenAI-compatible server (see `prompt_costs`).
 """
 
 from __future__ import annotations
