@@ -161,7 +161,8 @@ async def test_debug_returns_the_raw_model_text_of_each_step() -> None:
     assert [s["step"] for s in compact.json()["debug"]["steps"]] == ["compact"]
     operation = schema["paths"]["/v1/rank"]["post"]
     assert operation["responses"]["200"]["content"]["application/json"]["example"]["debug"]["steps"]
-    request_schema = schema["components"]["schemas"][operation["requestBody"]["content"]["application/json"]["schema"]["$ref"].rsplit("/", 1)[1]]
+    ref = operation["requestBody"]["content"]["application/json"]["schema"]["$ref"]
+    request_schema = schema["components"]["schemas"][ref.rsplit("/", 1)[1]]
     assert request_schema["examples"][0]["debug"] is True and "debug" in request_schema["properties"]
 
 

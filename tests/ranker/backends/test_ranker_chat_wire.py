@@ -53,7 +53,8 @@ async def test_paper_flow_over_the_wire(provider: str) -> None:
     assert again.cached and len(script.requests) == 5  # the cached answer asked no model
     prompts = [_turns(provider, r["body"])[-1][1] for r in script.requests]
     assert ('The detected objects are: bed, pillow. Which room category from ["bathroom", "bedroom", '
-            '"reception room", "laundry room", "kitchen", "home office", "living room", "wall"] is most likely?') in prompts
+            '"reception room", "laundry room", "kitchen", "home office", "living room", "wall"] '
+            'is most likely?') in prompts
     assert "The detected objects are: nothing. Which room category" in " ".join(prompts)
     # The ranking call is one conversation in the paper's order: each view's classification
     # prompt and the model's answer, in step order, then the paper's ranking prompt.

@@ -6,7 +6,8 @@ is most likely?"), run concurrently; then one ranking call (skipped for a single
 that sends the conversation in the paper's order, each view's classification prompt followed
 by the model's own answer, then the paper's ranking prompt; its answer holds Step 11 (the rooms
 restated), Step 12 (the most likely room) and Step 13 (the ranking). `compact`: one call
-answering rooms and ranking as JSON. With `Query.debug`, the outcome carries every raw answer. Answers are read by `lgr_ranker.parsing`; every repair and fallback is logged
+answering rooms and ranking as JSON. With `Query.debug`, the outcome carries every raw answer.
+Answers are read by `lgr_ranker.parsing`; every repair and fallback is logged
 and counted. Results are assembled by candidate index, never by arrival order, so concurrent
 calls cannot change the answer.
 """

@@ -152,8 +152,8 @@ class LlmBackend:
     def __init__(self, load, texts: LlmTexts, prompts: Prompts, *, model: str = "gemma-3-270m-q4_k_m",
                  room_temperature: float = 0.1, max_texts: int = 50_000) -> None:
         self.name = f"llm:{model}"
-        self.fingerprint = hashlib.sha256(
-            f"{model}|{texts.digest}|{prompts.classify}|{prompts.nothing}|{room_temperature!r}".encode()).hexdigest()[:16]
+        material = f"{model}|{texts.digest}|{prompts.classify}|{prompts.nothing}|{room_temperature!r}"
+        self.fingerprint = hashlib.sha256(material.encode()).hexdigest()[:16]
         self.texts = texts
         self.prompts = prompts
         self.room_temperature = room_temperature
