@@ -81,3 +81,15 @@ def _first_errors(exc: ValidationError, limit: int = 3) -> str:
         parts.append(f"{where}: {err['msg']}")
     more = exc.error_count() - limit
     return "; ".join(parts) + (f" (+{more} more)" if more > 0 else "")
+
+
+def type_name(payload: bytes | bytearray | memoryview) -> str:
+    """The model name a frame announces (read from its header, nothing validated), for tools
+    that take every key (`lgr record`, `lgr rerun`). Raises ContractError on a non-LGR frame."""
+    view = memoryview(payload)
+    if len(view) < len(MAGIC) + 1 or view[: len(MAGIC)] != MAGIC:
+        raise ContractError(f"not an LGR frame ({len(view)} bytes)")
+    name_len = view[len(MAGIC)]
+    if len(view) < len(MAGIC) + 1 + name_len:
+        raise ContractError(f"truncated LGR frame header ({len(view)} bytes)")
+    return bytes(view[len(MAGIC) + 1 : len(MAGIC) + 1 + name_len]).decode("ascii", errors="replace")

@@ -52,8 +52,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--max-distance", type=float, default=200.0, help="metres")
     parser.add_argument("--resume", action="store_true",
                         help="keep the records of DIR/episodes.jsonl and run only the missing episodes")
+    parser.add_argument("--rerun", metavar="SINK", default=None,
+                        help="record every episode for Rerun: FILE.rrd (open with `rerun FILE.rrd`), "
+                             "or a live viewer (rerun+http://HOST:PORT/proxy, web, spawn)")
     parser.add_argument("--log-level", default="WARNING")
     args = parser.parse_args(argv)
+    if args.rerun is not None and args.mode == "inprocess" and args.jobs > 1:
+        parser.error("--rerun records in-process episodes with --jobs 1 only (or use --mode services)")
     from lgr_navigator.policies import POLICIES as KNOWN
 
     args.policy_list = [p.strip() for p in args.policies.split(",") if p.strip()]
@@ -175,10 +180,12 @@ async def run_inprocess(args: argparse.Namespace, progress: Progress) -> None:
     if args.jobs == 1:
         from lgr_cli.evaluation.inprocess import InProcessRobot
 
-        robot = InProcessRobot("eval0")
+        recording = getattr(args, "recording", None)
+        robot = InProcessRobot("eval0", tap=recording.tap if recording else None)
+        backend = recording.backend(robot) if recording else robot
         try:
             for task in tasks:
-                progress.update(await _guarded(robot, task))
+                progress.update(await _guarded(backend, task))
         finally:
             robot.close()
     else:
@@ -198,6 +205,10 @@ async def run_services(args: argparse.Namespace, progress: Progress,
     bus = Bus.open(LgrSettings())
     try:
         robots = [ServicesRobot(bus, f"eval{i}") for i in range(args.jobs)]
+        recording = getattr(args, "recording", None)
+        if recording is not None:
+            recording.watch(bus)
+            robots = [recording.backend(robot) for robot in robots]
         houses = [house_ref(p, inline=True) for p in args.house]
         results = []
         for house in houses:
@@ -207,7 +218,7 @@ async def run_services(args: argparse.Namespace, progress: Progress,
         for task in progress.start(make_tasks(args, _collect(houses, results))):
             queue.put_nowait(task)
 
-        async def drive(robot: ServicesRobot) -> None:
+        async def drive(robot) -> None:
             while not queue.empty():
                 progress.update(await _guarded(robot, queue.get_nowait()))
 
@@ -245,6 +256,11 @@ def main(argv: list[str] | None = None) -> int:
     journal = Journal(args.out / "episodes.jsonl", args.resume)
     progress = Progress(journal, args.policy_list)
     started = time.perf_counter()
+    args.recording = None
+    if args.rerun is not None:
+        from lgr_cli.evaluation.recording import EvalRecording
+
+        args.recording = EvalRecording(args.rerun)
     try:
         runner = run_inprocess if args.mode == "inprocess" else run_services
         asyncio.run(runner(args, progress))
@@ -253,6 +269,10 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         progress.close()
+        if args.recording is not None:
+            recorded = args.recording.close()
+            if recorded is not None:
+                print(f"rerun: {recorded} ({args.recording.view.recordings} episodes; open with `rerun {recorded}`)")
     wall_s = time.perf_counter() - started
     records = progress.records()
     ran, resumed = progress.ran, len(records) - progress.ran

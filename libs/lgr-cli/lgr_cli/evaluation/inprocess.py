@@ -18,10 +18,11 @@ from __future__ import annotations
 import asyncio
 import logging
 import multiprocessing
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 
+from lgr_common import keys
 from lgr_common.errors import ContractError, EpisodeError
 from lgr_common.messages import (
     CaptureCommand,
@@ -40,16 +41,18 @@ from lgr_common.messages import (
     ResetResult,
     ViewsMessage,
 )
+from lgr_common.messages.base import Message
 
 from lgr_cli.evaluation.runner import EpisodeRecord, EpisodeTask, run_task
 
 log = logging.getLogger(__name__)
+Tap = Callable[[str, Message], None]
 
 
 class InProcessRobot:
     """One robot's simulator, detector, mapper and ranker, and the navigator driving them."""
 
-    def __init__(self, robot_id: str = "robot0") -> None:
+    def __init__(self, robot_id: str = "robot0", tap: Tap | None = None) -> None:
         # Imported here: a service package is only needed when this mode runs.
         from lgr_mapper.settings import MapperSettings
         from lgr_navigator.settings import NavigatorSettings
@@ -61,6 +64,8 @@ class InProcessRobot:
         from lgr_simulator.simulator import Simulator
 
         self.robot_id = robot_id
+        self.tap = tap
+        """Told `(key, message)` where the services would publish (`lgr eval --rerun`)."""
         self.simulator = Simulator(robot_id, SimulatorSettings().config())
         self.detector = build_detector(PerceptionSettings().config())
         self.ranker = Ranker.from_settings(RankerSettings())
@@ -73,10 +78,16 @@ class InProcessRobot:
     async def capture(self, command: CaptureCommand) -> CaptureResult:
         result, views = self.simulator.capture(command)
         self._views = views
+        if self.tap is not None and views is not None:
+            self.tap(keys.views(self.robot_id), views)
         return result
 
     async def move(self, command: MoveCommand) -> MoveResult:
+        if self.tap is not None:
+            self.tap(keys.sim("move", self.robot_id), command)
         result, pose = self.simulator.move(command)
+        if self.tap is not None and pose is not None:
+            self.tap(keys.pose(self.robot_id), pose)
         if pose is not None and self.core is not None and pose.episode_id == self.core.episode_id:
             self.core.on_pose(pose)
         return result
@@ -91,7 +102,12 @@ class InProcessRobot:
         if self.core is None or self.core.episode_id != episode_id:
             raise EpisodeError(f"no map for episode {episode_id!r}: the target feedback starts it")
         detections = self.detector.detect(views)
-        return await process_viewpoint(self.core, views, detections, self.ranker.rank)
+        state = await process_viewpoint(self.core, views, detections, self.ranker.rank)
+        if self.tap is not None:
+            if detections is not None:
+                self.tap(keys.detections(self.robot_id), detections)
+            self.tap(keys.map_state(self.robot_id), state)
+        return state
 
     async def feedback(self, feedback: FrontierFeedback) -> MapState:
         from lgr_mapper.core import MapperCore
