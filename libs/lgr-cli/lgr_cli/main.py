@@ -13,6 +13,9 @@ BUILTINS: dict[str, tuple[str, str]] = {
     "status": ("lgr_cli.status:main", "one line per service from its heartbeat; exit 0 when all are healthy"),
     "eval": ("lgr_cli.evaluation.episodes:main", "run ObjectNav episodes and write results.json and summary.md"),
     "perception eval": ("lgr_cli.evaluation.perception:main", "detection quality against the simulator's ground truth"),
+    "record": ("lgr_cli.bag:record_main", "record the bus into an MCAP file (Foxglove opens it)"),
+    "replay": ("lgr_cli.bag:replay_main", "publish an MCAP recording again, at its pace or as fast as possible"),
+    "rerun": ("lgr_cli.rerun_view:main", "everything on the bus into Rerun, live (lgr up --rerun starts it)"),
 }
 """Commands that combine several services (evaluations) live here, not in any one service."""
 
