@@ -20,7 +20,7 @@ $(STAMP): $(PYPROJECTS) Makefile
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q "torch==2.13.0"
 	$(PIP) install -q $(addprefix -e ,$(PACKAGES)) -r requirements-dev.txt
-	$(PIP) install -q -e "services/mapper[bench]" -e "services/navigator[bench]"
+	$(PIP) install -q -e "services/mapper[bench]" -e "services/navigator[bench]" -e "libs/lgr-cli[rerun]"
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -373,6 +373,9 @@ class RerunView:
         self._parts: list[Path] = []
         self._parts_dir: Path | None = None
         self._hub: rr.RecordingStream | None = None
+        self._flush_s = 60.0 if sink.kind == "file" else 1.0
+        """How long closing waits for a recording to be written out; a viewer that is not there
+        must not hold anything up for long."""
         if sink.kind == "file":
             Path(sink.target).parent.mkdir(parents=True, exist_ok=True)
             self._parts_dir = Path(tempfile.mkdtemp(prefix=".lgr-rerun-", dir=Path(sink.target).parent))
@@ -413,7 +416,7 @@ class RerunView:
         rec.log(f"/{robot}/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         while len(self.episodes) > self.max_open:
             _, old = self.episodes.popitem(last=False)
-            _finish(old.rec)
+            _finish(old.rec, self._flush_s)
         return episode
 
     def observe(self, key: str, message: Message) -> None:
@@ -438,10 +441,10 @@ class RerunView:
         """Flush every recording; a file sink merges them into its .rrd and returns its path."""
         with self._lock:
             for episode in self.episodes.values():
-                _finish(episode.rec)
+                _finish(episode.rec, self._flush_s)
             self.episodes.clear()
             if self._hub is not None:
-                _finish(self._hub)
+                _finish(self._hub, self._flush_s)
             if self._parts_dir is None:
                 return None
             out = Path(self.sink.target)
@@ -460,9 +463,9 @@ class RerunView:
             return out if out.is_file() else None
 
 
-def _finish(rec: rr.RecordingStream) -> None:
+def _finish(rec: rr.RecordingStream, timeout_s: float) -> None:
     try:
-        rec.flush(timeout_sec=10.0)
+        rec.flush(timeout_sec=timeout_s)
     except TypeError:  # older SDKs take no timeout
         rec.flush()
     except Exception as exc:  # a viewer that went away: never fatal

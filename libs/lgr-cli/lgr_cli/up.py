@@ -4,6 +4,12 @@ Ctrl-C or SIGTERM stops them all. With `LGR_REDIS_URL` set, ranker workers run b
 (`--ranker-workers`, default 1); without it the API ranks inline. The ranker API listens where
 `LGR_RANKER_URL` points (default http://127.0.0.1:8751), so its clients find it; the Zenoh ports
 start at `LGR_ZENOH_BASE_PORT` (default 7451).
+
+`--rerun [SINK]` (or `LGR_RERUN=SINK`) also runs `lgr rerun`, a bus tap that streams every robot's
+views, detections, maps and poses to Rerun (default `web`: the SDK's web viewer on
+http://127.0.0.1:9090; `rerun+http://HOST:9876/proxy` for a viewer already running, `spawn` for
+the native one, `FILE.rrd` to save). It is a sixth supervised process: the services do not know
+it is there, and a viewer that is not running slows none of them.
 """
 
 from __future__ import annotations
@@ -32,12 +38,14 @@ def commands(ranker_url: str) -> dict[str, list[str]]:
     }
 
 
-def specs(services: list[str], ranker_workers: int) -> list[ProcessSpec]:
+def specs(services: list[str], ranker_workers: int, rerun: str | None = None) -> list[ProcessSpec]:
     lgr = [sys.executable, "-m", "lgr_cli"]
     command = commands(os.environ.get("LGR_RANKER_URL") or DEFAULT_RANKER_URL)
     out = [ProcessSpec(name, lgr + command[name]) for name in services]
     if "ranker" in services:
         out += [ProcessSpec(f"ranker-worker-{i}", lgr + ["ranker", "worker"]) for i in range(ranker_workers)]
+    if rerun:
+        out.append(ProcessSpec("rerun", lgr + ["rerun", "--sink", rerun]))
     return out
 
 
@@ -47,13 +55,16 @@ def main(argv: list[str] | None = None) -> int:
                         help="comma-separated subset to start (default: all five)")
     parser.add_argument("--ranker-workers", type=int, default=None,
                         help="ranker worker processes (default: 1 with LGR_REDIS_URL set, else 0)")
+    parser.add_argument("--rerun", nargs="?", const="web", default=os.environ.get("LGR_RERUN") or None, metavar="SINK",
+                        help="also stream everything to Rerun (default sink: web; or FILE.rrd, "
+                             "rerun+http://HOST:PORT/proxy, spawn); LGR_RERUN sets the same")
     args = parser.parse_args(argv)
     services = [s.strip() for s in args.services.split(",") if s.strip()]
     unknown = sorted(set(services) - set(SERVICES))
     if unknown:
         parser.error(f"unknown services {unknown}; choose from {list(SERVICES)}")
     workers = args.ranker_workers if args.ranker_workers is not None else (1 if os.environ.get("LGR_REDIS_URL") else 0)
-    supervisor = Supervisor(specs(services, workers))
+    supervisor = Supervisor(specs(services, workers, args.rerun))
 
     async def run() -> None:
         stop = asyncio.Event()

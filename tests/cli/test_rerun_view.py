@@ -1,0 +1,156 @@
+"""The Rerun view: `lgr eval --rerun FILE.rrd` and the bus tap write recordings that Rerun's own
+reader (`rerun.chunk.RrdReader`) reads back with every entity of the issue in place."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import socket
+
+import numpy as np
+import pytest
+
+rr = pytest.importorskip("rerun", reason="rerun-sdk is not installed (make venv installs lgr-cli[rerun])")
+from rerun.chunk import RrdReader  # noqa: E402
+
+from lgr_cli.rerun_view import RerunView, parse_sink  # noqa: E402
+from lgr_cli.tap import BusTap  # noqa: E402
+from lgr_common import keys  # noqa: E402
+from lgr_common.bus import Bus  # noqa: E402
+from lgr_common.messages import MapState, PoseMessage, RobotPose  # noqa: E402
+
+from tests.conftest import HOUSES  # noqa: E402
+
+WORLD = ["occupancy", "score_map", "frontiers", "frontier_cells", "objects", "robot", "robot/heading",
+         "path/driven", "path/planned", "target/ground_truth"]
+
+
+def entities(reader: RrdReader, store) -> dict[str, list]:
+    out: dict[str, list] = {}
+    for chunk in reader.stream(store=store):
+        out.setdefault(chunk.entity_path, []).append(chunk)
+    return out
+
+
+def column(chunks: list, suffix: str) -> list:
+    """Every value of the component column ending in `suffix` (e.g. `Points3D:labels`), all rows
+    in order, flattened."""
+    values = []
+    for chunk in chunks:
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if name.endswith(suffix):
+                for row in batch.column(name).to_pylist():
+                    values += row if isinstance(row, list) else [] if row is None else [row]
+    return values
+
+
+def viewpoints(chunks: list) -> set[int]:
+    found = set()
+    for chunk in chunks:
+        batch = chunk.to_record_batch()
+        if "viewpoint" in batch.schema.names:
+            found |= {v for v in batch.column("viewpoint").to_pylist() if v is not None}
+    return found
+
+
+def test_lgr_eval_rerun_records_every_episode_with_its_views_map_and_ranking(tmp_path, capsys) -> None:
+    from lgr_cli.evaluation.episodes import main
+
+    rrd = tmp_path / "run.rrd"
+    code = main(["--house", str(HOUSES / "procthor_4room_mq1.json"), "--episodes", "1", "--policies",
+                 "random,lgr-fused", "--max-viewpoints", "2", "--pictures", "0", "--out", str(tmp_path / "out"),
+                 "--rerun", str(rrd)])
+    assert code == 0 and f"rerun: {rrd} (2 episodes" in capsys.readouterr().out
+    episodes = {e["policy"]: e for e in json.loads((tmp_path / "out" / "results.json").read_text())["episodes"]}
+    reader = RrdReader(rrd)
+    recordings = {s.recording_id: s for s in reader.recordings()}
+    assert sorted(recordings) == ["eval0/procthor_4room_mq1-s0-e000-lgr-fused", "eval0/procthor_4room_mq1-s0-e000-random"]
+    assert {s.application_id for s in recordings.values()} == {"lgr"}
+    for policy, store in ((p, recordings[f"eval0/procthor_4room_mq1-s0-e000-{p}"]) for p in ("random", "lgr-fused")):
+        found = entities(reader, store)
+        root = "/eval0"
+        missing = [e for e in [f"{root}/world/{w}" for w in WORLD]
+                   + [f"{root}/views/{i}/{k}" for i in range(8) for k in ("rgb", "depth", "detections", "ranker")]
+                   + [f"{root}/ranking", f"{root}/episode", f"{root}/metrics/frontiers"] if e not in found]
+        assert not missing, f"{policy}: missing {missing}"
+        assert viewpoints(found[f"{root}/views/0/rgb"]) == set(range(episodes[policy]["viewpoints"]))
+        assert column(found[f"{root}/views/3/rgb"], "EncodedImage:media_type") == ["image/png"] * 2
+        labels = column(found[f"{root}/world/frontiers"], "Points3D:labels")
+        assert labels and any(" #1 " in label for label in labels)
+        assert column(found[f"{root}/world/target/ground_truth"], "LineStrips3D:strips")  # the television
+        text = "".join(str(t) for t in column(found[f"{root}/ranking"], "TextDocument:text"))
+        assert "| view | heading | rank | room | score | objects |" in text
+        episode = str(column(found[f"{root}/episode"], "TextDocument:text")[-1])
+        assert f"policy `{policy}`" in episode and "target: **television**" in episode
+        assert f"stop: {episodes[policy]['stop_reason']}" in episode and "success: no" in episode
+
+
+def test_the_bus_tap_feeds_the_same_view_and_a_missing_viewer_breaks_nothing(mesh, tmp_path) -> None:
+    from tests.mapper.mapper_scenes import detections_message, room, views_message
+
+    scene = room(6.0, 4.0)
+    views = views_message(scene, 2.0, 1.5, robot_id="r7", episode_id="live", viewpoint=0)
+    detections = detections_message(views, {2: [("bed", (3.0, 0.4, 3.0))]})
+
+    async def publish() -> int:
+        from lgr_mapper.core import MapperCore, process_viewpoint
+        from lgr_mapper.settings import MapperSettings
+
+        core = MapperCore(MapperSettings().mapper_config(), "r7", "live")
+        state: MapState = await process_viewpoint(core, views, detections, None)
+        publisher = Bus.open(mesh.settings("publisher", members=("tap",)))
+        tapping = Bus.open(mesh.settings("tap"))
+        view = RerunView(parse_sink(str(tmp_path / "live.rrd")))
+        tap = BusTap(tapping.session, "lgr/**", lambda t: view.observe(t.key, t.message))
+        try:
+            for _ in range(100):  # until the tap hears the publisher
+                publisher.publish(keys.pose("r7"), PoseMessage(robot_id="r7", episode_id="live", pose=RobotPose(x=2, z=1.5)))
+                await asyncio.sleep(0.1)
+                if tap.counters.get("tap_received"):
+                    break
+            publisher.publish(keys.views("r7"), views)
+            publisher.publish(keys.detections("r7"), detections)
+            publisher.publish(keys.map_state("r7"), state)
+            publisher.publish_bytes(keys.pose("r7"), b"not a frame")
+            for _ in range(100):
+                if tap.counters.get("tap_received") >= 4 and tap.counters.get("tap_invalid") == 1:
+                    break
+                await asyncio.sleep(0.1)
+        finally:
+            tap.close()
+            publisher.close()
+            tapping.close()
+            view.close()
+        return int(tap.counters.get("tap_invalid"))
+
+    assert asyncio.run(publish()) == 1
+    reader = RrdReader(tmp_path / "live.rrd")
+    (store,) = reader.recordings()
+    assert store.recording_id == "r7/live"
+    found = entities(reader, store)
+    for entity in ("/r7/views/2/detections", "/r7/views/0/depth", "/r7/world/occupancy", "/r7/world/frontiers",
+                   "/r7/world/robot", "/r7/world/objects"):
+        assert entity in found, entity
+    assert column(found["/r7/views/2/detections"], "Boxes2D:labels") == ["bed 0.90"]
+
+    # A viewer that is not running: logging and closing still return, nothing raises.
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    absent = RerunView(parse_sink(f"rerun+http://127.0.0.1:{port}/proxy"))
+    for viewpoint in range(5):
+        absent.observe(keys.views("r7"), views.model_copy(update={"viewpoint": viewpoint}))
+    absent.close()
+    assert absent.recordings == 1
+
+
+def test_sinks_are_parsed_or_refused_clearly() -> None:
+    assert parse_sink("run.rrd").kind == "file"
+    assert parse_sink("rerun+http://10.0.0.5:9876/proxy").target == "rerun+http://10.0.0.5:9876/proxy"
+    web = parse_sink("web:9100:9900")
+    assert (web.kind, web.web_port, web.grpc_port) == ("web", 9100, 9900)
+    assert parse_sink("spawn").kind == "spawn"
+    for bad in ("run.txt", "web:x"):
+        with pytest.raises(ValueError, match="bad Rerun sink"):
+            parse_sink(bad)
