@@ -4,8 +4,14 @@ reader (`rerun.chunk.RrdReader`) reads back with every entity of the issue in pl
 from __future__ import annotations
 
 import asyncio
+import io
 import json
+import os
 import socket
+import subprocess
+import time
+import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +25,11 @@ from lgr_common import keys  # noqa: E402
 from lgr_common.bus import Bus  # noqa: E402
 from lgr_common.messages import MapState, PoseMessage, RobotPose  # noqa: E402
 
-from tests.conftest import HOUSES  # noqa: E402
+from tests.cli.browser import Browser, chromium  # noqa: E402
+from tests.conftest import HOUSES, REPO, free_port  # noqa: E402
+
+ARTIFACTS = Path(os.environ.get("LGR_TEST_ARTIFACTS", REPO / "out" / "test-artifacts"))
+"""Where tests leave pictures for a person to look at (`out/` is not versioned)."""
 
 WORLD = ["occupancy", "score_map", "frontiers", "frontier_cells", "objects", "robot", "robot/heading",
          "path/driven", "path/planned", "target/ground_truth"]
@@ -54,15 +64,28 @@ def viewpoints(chunks: list) -> set[int]:
     return found
 
 
-def test_lgr_eval_rerun_records_every_episode_with_its_views_map_and_ranking(tmp_path, capsys) -> None:
+@pytest.fixture(scope="module")
+def evaluation(tmp_path_factory) -> tuple[Path, dict]:
+    """A 2-episode `lgr eval --rerun FILE.rrd` (one episode, two policies, two viewpoints each)."""
+    import contextlib
+    import io
+
     from lgr_cli.evaluation.episodes import main
 
-    rrd = tmp_path / "run.rrd"
-    code = main(["--house", str(HOUSES / "procthor_4room_mq1.json"), "--episodes", "1", "--policies",
-                 "random,lgr-fused", "--max-viewpoints", "2", "--pictures", "0", "--out", str(tmp_path / "out"),
-                 "--rerun", str(rrd)])
-    assert code == 0 and f"rerun: {rrd} (2 episodes" in capsys.readouterr().out
-    episodes = {e["policy"]: e for e in json.loads((tmp_path / "out" / "results.json").read_text())["episodes"]}
+    tmp = tmp_path_factory.mktemp("rerun")
+    rrd = tmp / "run.rrd"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        code = main(["--house", str(HOUSES / "procthor_4room_mq1.json"), "--episodes", "1", "--policies",
+                     "random,lgr-fused", "--max-viewpoints", "2", "--pictures", "0", "--out", str(tmp / "out"),
+                     "--rerun", str(rrd)])
+    assert code == 0 and f"rerun: {rrd} (2 episodes" in printed.getvalue()
+    episodes = {e["policy"]: e for e in json.loads((tmp / "out" / "results.json").read_text())["episodes"]}
+    return rrd, episodes
+
+
+def test_lgr_eval_rerun_records_every_episode_with_its_views_map_and_ranking(evaluation) -> None:
+    rrd, episodes = evaluation
     reader = RrdReader(rrd)
     recordings = {s.recording_id: s for s in reader.recordings()}
     assert sorted(recordings) == ["eval0/procthor_4room_mq1-s0-e000-lgr-fused", "eval0/procthor_4room_mq1-s0-e000-random"]
@@ -154,3 +177,44 @@ def test_sinks_are_parsed_or_refused_clearly() -> None:
     for bad in ("run.txt", "web:x"):
         with pytest.raises(ValueError, match="bad Rerun sink"):
             parse_sink(bad)
+
+
+def test_the_web_viewer_shows_the_recording_in_headless_chromium(evaluation) -> None:
+    """The SDK's own web viewer (served by the `rerun` binary the wheel ships) with the recording
+    loaded, screenshotted for a person: out/test-artifacts/rerun-web-viewer.png."""
+    from PIL import Image
+
+    from lgr_cli.rerun_view import rerun_cli
+
+    if chromium() is None:
+        pytest.skip("no chromium on PATH (apt-get install chromium) to screenshot the Rerun web viewer")
+    rrd, _ = evaluation
+    web, grpc = free_port(), free_port()
+    server = subprocess.Popen([rerun_cli(), "--serve-web", str(rrd), "--bind", "127.0.0.1", "--web-viewer-port",
+                               str(web), "--port", str(grpc), "--renderer", "webgl"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        for _ in range(100):
+            try:
+                urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=1)
+                break
+            except OSError:
+                time.sleep(0.2)
+        url = f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy&renderer=webgl"
+        colours = 0
+        with Browser(1600, 1000) as browser:
+            browser.open(url)
+            for _ in range(24):  # the viewer is WebAssembly: it draws well after the page has loaded
+                time.sleep(5)
+                png = browser.screenshot()
+                colours = len(Image.open(io.BytesIO(png)).convert("RGB").getcolors(1 << 24) or [])
+                if colours > 3000:  # past the splash screen: give it a moment to draw all it received
+                    time.sleep(10)
+                    png = browser.screenshot()
+                    break
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        (ARTIFACTS / "rerun-web-viewer.png").write_bytes(png)
+    finally:
+        server.terminate()
+        server.wait(10)
+    assert colours > 3000, f"the viewer never drew the recording (see {ARTIFACTS / 'rerun-web-viewer.png'})"

@@ -12,7 +12,7 @@ of its own (application `lgr`, recording id `{robot}/{episode}`), on the timelin
 (and `sim_time`, the simulator's clock, where a message has it). Entities of a recording:
 
     /{robot}/world                  3D, metres, Z up; the house's (x, z) on the ground plane
-        occupancy                   GridMap: unknown / free / occupied (rviz map colours)
+        occupancy                   GridMap: unknown grey, free white, occupied dark (as the PNGs)
         score_map                   GridMap: the fused score map, orange, clear where 0
         frontiers                   Points3D at each frontier's goal, "f{id} #{rank} {score}"
         frontier_cells              Points3D, every frontier cell
@@ -82,9 +82,11 @@ SIM_TIME = "sim_time"
 DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT = 9876, 9090
 ROBOT_RADIUS_M = 0.18
 
-# ROS nav_msgs/OccupancyGrid values, which Rerun's rviz map colormap draws.
-_RVIZ = np.zeros(256, dtype=np.uint8)
-_RVIZ[CellState.UNKNOWN], _RVIZ[CellState.FREE], _RVIZ[CellState.OCCUPIED] = 255, 0, 100
+# The colours of the PNG pictures (`lgr_cli.evaluation.pictures`): unknown grey, free white, occupied dark.
+# RGBA: the viewer draws an RGB GridMap black.
+_CELL_RGB = np.zeros((256, 4), dtype=np.uint8)
+_CELL_RGB[CellState.UNKNOWN], _CELL_RGB[CellState.FREE], _CELL_RGB[CellState.OCCUPIED] = (
+    (190, 190, 190, 255), (255, 255, 255, 255), (40, 40, 40, 255))
 SCORE_RGB = (255, 140, 0)
 FRONTIER, PATH, PLANNED, ROBOT, TARGET, DETECTED = (
     (30, 90, 255), (0, 160, 60), (0, 200, 220), (20, 20, 20), (220, 0, 0), (200, 0, 200))
@@ -173,8 +175,8 @@ def log_map(rec: rr.RecordingStream, root: str, state: MapState, target: str | N
     fmt = dict(width=info.cols, height=info.rows, channel_datatype="U8")
     origin = _world(info.origin_x, info.origin_z)
     rec.log(f"{root}/world/occupancy", rr.GridMap(
-        data=_RVIZ[grid].tobytes(), format=rr.components.ImageFormat(color_model="L", **fmt),
-        cell_size=info.resolution_m, translation=origin, colormap=rr.components.Colormap.RvizMap))
+        data=_CELL_RGB[grid].tobytes(), format=rr.components.ImageFormat(color_model="RGBA", **fmt),
+        cell_size=info.resolution_m, translation=origin))
     if state.score_map is not None:
         scores = np.nan_to_num(state.score_map.to_numpy().astype(np.float64))
         top = float(scores.max()) if scores.size else 0.0
