@@ -72,12 +72,16 @@ class InProcessRobot:
         self.mapper_config = MapperSettings().mapper_config()
         self.navigator_config = NavigatorSettings().config()
         self.core = None  # the MapperCore of the current episode
+        self.viewpoint_positions: list[tuple[float, float]] = []
+        """Where the current episode's viewpoints were captured (for its picture)."""
         self._views: ViewsMessage | None = None
 
     # -- SimulatorPort --------------------------------------------------------------------------
     async def capture(self, command: CaptureCommand) -> CaptureResult:
         result, views = self.simulator.capture(command)
         self._views = views
+        if views is not None:
+            self.viewpoint_positions.append((views.pose.x, views.pose.z))
         if self.tap is not None and views is not None:
             self.tap(keys.views(self.robot_id), views)
         return result
@@ -125,6 +129,7 @@ class InProcessRobot:
 
     async def reset(self, command: ResetCommand) -> ResetResult:
         self.core, self._views = None, None
+        self.viewpoint_positions = []
         return self.simulator.reset(command)
 
     async def navigate(self, command: NavigateCommand) -> NavigateResult:

@@ -64,6 +64,10 @@ class Recorded:
     def robot_id(self) -> str:
         return self.inner.robot_id
 
+    @property
+    def viewpoint_positions(self):
+        return getattr(self.inner, "viewpoint_positions", None)
+
     async def reset(self, command: ResetCommand) -> ResetResult:
         self.recording.tap(keys.sim("reset", self.robot_id), command)
         try:

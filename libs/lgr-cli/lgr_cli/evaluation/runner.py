@@ -131,6 +131,7 @@ async def _picture(backend: Backend, task: EpisodeTask, navigate: NavigateResult
         log.warning("no map to draw for %s", task.episode_id)
         return
     try:
-        draw_episode(Path(task.picture), final, navigate, task, success)
+        viewpoints = getattr(backend, "viewpoint_positions", None)  # where a backend knows them
+        draw_episode(Path(task.picture), final, navigate, task, success, viewpoints)
     except (OSError, ValueError) as exc:
         log.warning("could not draw %s: %s", task.picture, exc)
