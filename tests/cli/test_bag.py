@@ -186,3 +186,34 @@ async def test_lgr_replay_publishes_a_recording_from_the_command_line(mesh, tmp_
     bad = subprocess.run([sys.executable, "-m", "lgr_cli", "replay", str(tmp_path / "none.mcap")], env=env,
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "no such file" in bad.stderr
+
+
+def test_a_contact_sheet_per_viewpoint_from_a_recording(tmp_path):
+    import numpy as np
+    from PIL import Image
+
+    from lgr_cli.bag import BagWriter
+    from lgr_cli.evaluation.contact_sheet import BEST, CAPTION_H, HEADER_H, main
+    from lgr_common.messages import ViewpointRanking
+
+    views = views_message(SCENE, 2.0, 1.5, robot_id=ROBOT, episode_id=EPISODE, viewpoint=0)
+    detections = detections_message(views, {5: [("toilet", (3.0, 0.4, 3.5))]})
+    ranking = ViewpointRanking(viewpoint=0, position=(2.0, 1.5), headings_deg=[45.0 * i for i in range(8)],
+                               ranking=[5, 0, 1, 2, 3, 4, 6, 7], scores=[1 / 2, 1 / 3, 1 / 4, 1 / 5, 1 / 6, 1.0, 1 / 7, 1 / 8],
+                               rooms=["bathroom"] * 8)
+    from tests.navigator.navigator_world import map_state, room as grid_room
+
+    state = map_state(grid_room(), RobotPose(x=2.0, z=1.5), ranking=ranking, episode_id=EPISODE)
+    path = tmp_path / "rec.mcap"
+    writer = BagWriter(path)
+    for key, message in ((keys.views(ROBOT), views), (keys.detections(ROBOT), detections), (keys.map_state(ROBOT), state)):
+        writer.write(key, message)
+    writer.close()
+    assert main([str(path), "--out", str(tmp_path / "sheets")]) == 0
+    (sheet,) = sorted((tmp_path / "sheets").glob("*.png"))
+    assert sheet.name == "robot0-e1-vp000.png"
+    image = np.asarray(Image.open(sheet).convert("RGB"))
+    assert image.shape == (HEADER_H + 2 * (240 + CAPTION_H), 4 * 320, 3)
+    best = image[HEADER_H + 240 + CAPTION_H:, 320:640]  # view 5: second row, second column, framed in green
+    assert (best[1:3, 1:300] == BEST).all()
+    assert not (image[HEADER_H:HEADER_H + 3, 0:300] == BEST).all()  # view 0 is not framed

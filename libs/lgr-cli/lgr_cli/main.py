@@ -15,6 +15,7 @@ BUILTINS: dict[str, tuple[str, str]] = {
     "perception eval": ("lgr_cli.evaluation.perception:main", "detection quality against the simulator's ground truth"),
     "record": ("lgr_cli.bag:record_main", "record the bus into an MCAP file (Foxglove opens it)"),
     "replay": ("lgr_cli.bag:replay_main", "publish an MCAP recording again, at its pace or as fast as possible"),
+    "contact-sheet": ("lgr_cli.evaluation.contact_sheet:main", "a PNG per viewpoint of a recording: 8 views, detections, ranking"),
     "rerun": ("lgr_cli.rerun_view:main", "everything on the bus into Rerun, live (lgr up --rerun starts it)"),
 }
 """Commands that combine several services (evaluations) live here, not in any one service."""
