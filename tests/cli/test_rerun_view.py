@@ -9,6 +9,7 @@ import json
 import os
 import socket
 import subprocess
+import sys
 import time
 import urllib.request
 from pathlib import Path
@@ -73,15 +74,70 @@ def evaluation(tmp_path_factory) -> tuple[Path, dict]:
     from lgr_cli.evaluation.episodes import main
 
     tmp = tmp_path_factory.mktemp("rerun")
-    rrd = tmp / "run.rrd"
+    rrd, mcap = tmp / "run.rrd", tmp / "run.mcap"
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
         code = main(["--house", str(HOUSES / "procthor_4room_mq1.json"), "--episodes", "1", "--policies",
                      "random,lgr-fused", "--max-viewpoints", "2", "--pictures", "0", "--out", str(tmp / "out"),
-                     "--rerun", str(rrd)])
-    assert code == 0 and f"rerun: {rrd} (2 episodes" in printed.getvalue()
+                     "--rerun", str(rrd), "--record", str(mcap)])
+    assert code == 0 and f"rerun: {rrd} (2 episodes" in printed.getvalue() and f"mcap: {mcap}" in printed.getvalue()
     episodes = {e["policy"]: e for e in json.loads((tmp / "out" / "results.json").read_text())["episodes"]}
     return rrd, episodes
+
+
+def test_lgr_eval_record_writes_every_message_of_every_episode(evaluation) -> None:
+    from lgr_cli.bag import count_messages, read_bag
+    from lgr_common.messages import NavigateResult, ViewsMessage
+
+    rrd, episodes = evaluation
+    counts = count_messages(rrd.with_suffix(".mcap"))
+    viewpoints = sum(e["viewpoints"] for e in episodes.values())
+    assert counts["lgr/eval0/views"] == counts["lgr/eval0/detections"] == counts["lgr/eval0/map"] == viewpoints
+    assert counts["lgr/eval0/sim/reset"] == 2 and counts["lgr/eval0/sim/judge"] == 2
+    assert counts["lgr/eval0/navigator/run"] == 4  # each command and its result
+    assert counts["lgr/eval0/pose"] == counts["lgr/eval0/sim/move"] >= 1
+    results = [r.message for r in read_bag(rrd.with_suffix(".mcap"), ["lgr/*/navigator/run"])
+               if isinstance(r.message, NavigateResult)]
+    assert sorted(r.policy for r in results) == ["lgr-fused", "random"]
+    first = next(r.message for r in read_bag(rrd.with_suffix(".mcap"), ["lgr/*/views"]))
+    assert isinstance(first, ViewsMessage) and len(first.views) == 8 and first.viewpoint == 0
+
+
+def test_lgr_up_runs_the_rerun_tap_beside_the_services() -> None:
+    from lgr_cli.up import specs
+
+    plain = specs(["mapper"], 0)
+    with_rerun = specs(["mapper"], 0, "web")
+    assert [s.name for s in plain] == ["mapper"] and [s.name for s in with_rerun] == ["mapper", "rerun"]
+    assert with_rerun[-1].argv[-3:] == ["rerun", "--sink", "web"]
+
+
+def test_lgr_rerun_taps_the_bus_into_a_file(mesh, tmp_path) -> None:
+    """`lgr rerun --sink FILE.rrd` as a process: what is published reaches the file."""
+    from tests.common.factories import views_message as noisy_views
+
+    out = tmp_path / "tap.rrd"
+    env = {**os.environ, **mesh.env("rerun"), "PYTHONPATH": str(REPO)}
+    process = subprocess.Popen([sys.executable, "-m", "lgr_cli", "rerun", "--sink", str(out), "--duration", "8"],
+                               env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+    async def publish() -> None:
+        bus = Bus.open(mesh.settings("publisher"))
+        message, _ = noisy_views(seed=1, robot="r3", episode="cli", viewpoint=0, noise=False)
+        try:
+            while process.poll() is None:
+                bus.publish(keys.views("r3"), message)
+                await asyncio.sleep(0.5)
+        finally:
+            bus.close()
+
+    asyncio.run(asyncio.wait_for(publish(), 60))
+    output = process.stdout.read()
+    assert process.returncode == 0, output
+    assert "1 recordings" in output and f"wrote {out}" in output
+    reader = RrdReader(out)
+    (store,) = reader.recordings()
+    assert store.recording_id == "r3/cli" and "/r3/views/7/rgb" in entities(reader, store)
 
 
 def test_lgr_eval_rerun_records_every_episode_with_its_views_map_and_ranking(evaluation) -> None:

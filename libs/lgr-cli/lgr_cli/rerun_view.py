@@ -23,12 +23,14 @@ of its own (application `lgr`, recording id `{robot}/{episode}`), on the timelin
     /{robot}/views/{i}/rgb          EncodedImage as captured (no re-encoding)
     /{robot}/views/{i}/depth        EncodedDepthImage (16-bit PNG, millimetres)
     /{robot}/views/{i}/detections   Boxes2D "label score"
+    /{robot}/views/{i}/instances    SegmentationImage: the view's instance masks, where it has them
     /{robot}/views/{i}/ranker       TextDocument: rank, room, score, objects of that view
     /{robot}/ranking                TextDocument: the viewpoint's ranking as a table
     /{robot}/episode                TextDocument: target, policy, how it ended
     /{robot}/metrics/*              Scalars: frontiers, objects, path length, ranker calls
 
-Masks: detections carry boxes only (no masks on the wire), so none are drawn. The target and
+Masks: detections carry boxes only (no masks on the wire); where the views carry a simulator's
+instance masks they are drawn (`views/{i}/instances`, labelled by object type). The target and
 the planned path are not published on the bus (they travel in queries): a bus tap shows them
 when the evaluator tells it (`lgr eval --rerun`), a live `lgr rerun` does not.
 
@@ -58,7 +60,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from lgr_common import keys
+from lgr_common import imaging, keys
 from lgr_common.geometry import heading_vector
 from lgr_common.messages import (
     CellState,
@@ -150,6 +152,12 @@ def log_views(rec: rr.RecordingStream, root: str, views: ViewsMessage) -> None:
         rec.log(f"{base}/rgb", rr.EncodedImage(contents=view.rgb.data, media_type=f"image/{view.rgb.format}"))
         rec.log(f"{base}/depth", rr.EncodedDepthImage(view.depth.data, media_type="image/png", meter=1000.0,
                                                       depth_range=[0.0, 1000.0 * view.intrinsics.depth_max_m]))
+        if view.instances is not None:  # a simulator's instance masks, labelled by object type
+            ids = imaging.decode_instances(view.instances)
+            rec.log(f"{base}/instances", rr.AnnotationContext(
+                [rr.AnnotationInfo(id=int(i), label=label, color=_colour(label)) for i, label in view.instance_labels.items()
+                 if 0 < int(i) < 65536]))
+            rec.log(f"{base}/instances", rr.SegmentationImage(ids.astype(np.uint16), opacity=0.5))
 
 
 def log_detections(rec: rr.RecordingStream, root: str, detections: DetectionsMessage) -> None:
@@ -171,14 +179,16 @@ def log_map(rec: rr.RecordingStream, root: str, state: MapState, target: str | N
     info = state.grid_info
     if info.rows == 0 or info.cols == 0:
         return
-    grid = state.grid.to_numpy()
+    # The viewer draws a GridMap's first row at its top edge (largest y), as an image; our row 0
+    # is the smallest z: flip, so the grid lies under the points logged in world coordinates.
+    grid = state.grid.to_numpy()[::-1]
     fmt = dict(width=info.cols, height=info.rows, channel_datatype="U8")
     origin = _world(info.origin_x, info.origin_z)
     rec.log(f"{root}/world/occupancy", rr.GridMap(
         data=_CELL_RGB[grid].tobytes(), format=rr.components.ImageFormat(color_model="RGBA", **fmt),
         cell_size=info.resolution_m, translation=origin))
     if state.score_map is not None:
-        scores = np.nan_to_num(state.score_map.to_numpy().astype(np.float64))
+        scores = np.nan_to_num(state.score_map.to_numpy().astype(np.float64))[::-1]
         top = float(scores.max()) if scores.size else 0.0
         rgba = np.zeros((*scores.shape, 4), dtype=np.uint8)
         rgba[..., :3] = SCORE_RGB
@@ -254,22 +264,35 @@ def log_ranking(rec: rr.RecordingStream, root: str, state: MapState, detections:
     rec.log(f"{root}/ranking", rr.TextDocument(head + "\n".join(rows), media_type="text/markdown"))
 
 
-def blueprint(root: str, views: int = 8) -> rrb.Blueprint:
-    def view_grid(kind: str) -> rrb.Grid:
-        return rrb.Grid(*[rrb.Spatial2DView(name=f"{kind} {i}", origin=f"{root}/views/{i}",
-                                            contents=[f"$origin/{kind}", "$origin/detections"] if kind == "rgb"
-                                            else [f"$origin/{kind}"]) for i in range(views)],
-                        grid_columns=4, name=kind)
+def blueprint(root: str, map_state: MapState | None = None, views: int = 8) -> rrb.Blueprint:
+    """The default layout: the map (looking straight down on the grid of `map_state`, when
+    given), the 8 views (RGB with detections, depth, instance masks), the ranking, the episode."""
+    contents = {"rgb": ["$origin/rgb", "$origin/detections"], "depth": ["$origin/depth"],
+                "masks": ["$origin/rgb", "$origin/instances"]}
 
+    def view_grid(kind: str) -> rrb.Grid:
+        return rrb.Grid(*[rrb.Spatial2DView(name=f"{kind} {i}", origin=f"{root}/views/{i}", contents=contents[kind])
+                          for i in range(views)], grid_columns=4, name=kind)
+
+    eye = None
+    if map_state is not None and map_state.grid_info.rows and map_state.grid_info.cols:
+        info = map_state.grid_info
+        cx = info.origin_x + info.cols * info.resolution_m / 2
+        cz = info.origin_z + info.rows * info.resolution_m / 2
+        height = 1.1 * max(info.cols, info.rows) * info.resolution_m + 2.0
+        # Straight down; the small +z offset of the eye turns the view so that x points right and z up.
+        eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=[cx, cz + 0.01, height], look_target=[cx, cz, 0],
+                                eye_up=[0, 0, 1])
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(rrb.Spatial3DView(name="map", origin=f"{root}/world"),
+            rrb.Vertical(rrb.Spatial3DView(name="map", origin=f"{root}/world", eye_controls=eye),
                          rrb.Horizontal(rrb.TextDocumentView(name="episode", origin=f"{root}/episode"),
                                         rrb.TimeSeriesView(name="metrics", origin=f"{root}/metrics")),
                          row_shares=[3, 1]),
-            rrb.Vertical(rrb.Tabs(view_grid("rgb"), view_grid("depth")),
+            rrb.Vertical(rrb.Tabs(view_grid("rgb"), view_grid("depth"), view_grid("masks")),
                          rrb.TextDocumentView(name="ranking", origin=f"{root}/ranking"), row_shares=[3, 2]),
             column_shares=[1, 1]),
+        rrb.TimePanel(timeline=TIMELINE),
         collapse_panels=True,
     )
 
@@ -287,6 +310,8 @@ class EpisodeLog:
     policy: str | None = None
     driven: list[tuple[float, float]] = field(default_factory=list)
     detections: DetectionsMessage | None = None
+    framed: bool = False
+    """Whether the map view was pointed at the grid (on the first map)."""
     outcome: dict[str, str] = field(default_factory=dict)
 
     @property
@@ -312,6 +337,10 @@ class EpisodeLog:
             log_detections(rec, root, message)
         elif isinstance(message, MapState):
             self.at(message.viewpoint)
+            if not self.framed and message.grid_info.rows and message.grid_info.cols:
+                # The layout goes with the first map, so that the map view looks straight down on it.
+                rec.send_blueprint(blueprint(root, message), make_active=True, make_default=True)
+                self.framed = True
             log_map(rec, root, message, self.target)
             log_ranking(rec, root, message,
                         self.detections if self.detections and self.detections.viewpoint == message.viewpoint else None)
@@ -409,16 +438,16 @@ class RerunView:
         if self._parts_dir is not None:
             part = self._parts_dir / f"{len(self._parts):05d}.rrd"
             self._parts.append(part)
-            rec.save(part, default_blueprint=blueprint(f"/{robot}"))
+            rec.save(part)
         else:
-            rec.connect_grpc(self._url, default_blueprint=blueprint(f"/{robot}"))
+            rec.connect_grpc(self._url)
         rec.send_recording_name(episode_id)
         episode = self.episodes[key] = EpisodeLog(rec, robot, episode_id)
         self.recordings += 1
         rec.log(f"/{robot}/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         while len(self.episodes) > self.max_open:
             _, old = self.episodes.popitem(last=False)
-            _finish(old.rec, self._flush_s)
+            self._finish(old)
         return episode
 
     def observe(self, key: str, message: Message) -> None:
@@ -434,6 +463,11 @@ class RerunView:
         with self._lock:
             self._episode(robot, episode_id).observe(message)
 
+    def _finish(self, episode: EpisodeLog) -> None:
+        if not episode.framed:  # never had a map: the layout without a camera
+            episode.rec.send_blueprint(blueprint(episode.root), make_active=True, make_default=True)
+        _finish(episode.rec, self._flush_s)
+
     def ground_truth(self, robot: str, episode_id: str, footprints: list[np.ndarray]) -> None:
         with self._lock:
             episode = self._episode(robot, episode_id)
@@ -443,7 +477,7 @@ class RerunView:
         """Flush every recording; a file sink merges them into its .rrd and returns its path."""
         with self._lock:
             for episode in self.episodes.values():
-                _finish(episode.rec, self._flush_s)
+                self._finish(episode)
             self.episodes.clear()
             if self._hub is not None:
                 _finish(self._hub, self._flush_s)

@@ -55,10 +55,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--rerun", metavar="SINK", default=None,
                         help="record every episode for Rerun: FILE.rrd (open with `rerun FILE.rrd`), "
                              "or a live viewer (rerun+http://HOST:PORT/proxy, web, spawn)")
+    parser.add_argument("--record", metavar="FILE.mcap", type=Path, default=None,
+                        help="record every message of every episode into an MCAP file (lgr replay, lgr contact-sheet)")
     parser.add_argument("--log-level", default="WARNING")
     args = parser.parse_args(argv)
-    if args.rerun is not None and args.mode == "inprocess" and args.jobs > 1:
-        parser.error("--rerun records in-process episodes with --jobs 1 only (or use --mode services)")
+    if (args.rerun is not None or args.record is not None) and args.mode == "inprocess" and args.jobs > 1:
+        parser.error("--rerun and --record record in-process episodes with --jobs 1 only (or use --mode services)")
     from lgr_navigator.policies import POLICIES as KNOWN
 
     args.policy_list = [p.strip() for p in args.policies.split(",") if p.strip()]
@@ -257,10 +259,10 @@ def main(argv: list[str] | None = None) -> int:
     progress = Progress(journal, args.policy_list)
     started = time.perf_counter()
     args.recording = None
-    if args.rerun is not None:
+    if args.rerun is not None or args.record is not None:
         from lgr_cli.evaluation.recording import EvalRecording
 
-        args.recording = EvalRecording(args.rerun)
+        args.recording = EvalRecording(args.rerun, args.record)
     try:
         runner = run_inprocess if args.mode == "inprocess" else run_services
         asyncio.run(runner(args, progress))
@@ -270,9 +272,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         progress.close()
         if args.recording is not None:
-            recorded = args.recording.close()
-            if recorded is not None:
-                print(f"rerun: {recorded} ({args.recording.view.recordings} episodes; open with `rerun {recorded}`)")
+            for line in args.recording.close():
+                print(line)
     wall_s = time.perf_counter() - started
     records = progress.records()
     ran, resumed = progress.ran, len(records) - progress.ran

@@ -1,14 +1,18 @@
-"""`lgr eval --rerun SINK`: every episode of the evaluation into Rerun (see `lgr_cli.rerun_view`).
+"""`lgr eval --rerun SINK` and `--record FILE.mcap`: every episode of the evaluation into Rerun
+(see `lgr_cli.rerun_view`) and into an MCAP recording (see `lgr_cli.bag`).
 
-The evaluator tells the view what it asks and what it is answered (reset, navigate, judge) and
-the ground-truth footprints of the target, which only it knows; the rest comes from where the
-services would publish it: the in-process robot's tap (`--mode inprocess`) or a bus tap on the
+The evaluator tells them what it asks and what it is answered (reset, navigate, judge, on their
+query keys: a bus recording never sees those) and Rerun the ground-truth footprints of the
+target, which only it knows; the rest comes from where the services would publish it: the
+in-process robot's tap (`--mode inprocess`, which adds its move commands) or a bus tap on the
 evaluator's own session (`--mode services`).
 """
 
 from __future__ import annotations
 
 import logging
+import time
+from pathlib import Path
 
 from lgr_common import keys
 from lgr_common.messages import (
@@ -22,22 +26,35 @@ from lgr_common.messages import (
 )
 from lgr_common.messages.base import Message
 
-from lgr_cli.rerun_view import RerunView, parse_sink
+from lgr_cli.bag import BagWriter
 
 log = logging.getLogger(__name__)
 
 
 class EvalRecording:
-    def __init__(self, sink: str) -> None:
-        self.view = RerunView(parse_sink(sink))
+    def __init__(self, rerun: str | None = None, mcap: Path | None = None) -> None:
+        self.view = None
+        if rerun is not None:  # imported here: rerun-sdk is an extra (lgr-cli[rerun])
+            from lgr_cli.rerun_view import RerunView, parse_sink
+
+            self.view = RerunView(parse_sink(rerun))
+        self.bag = BagWriter(mcap) if mcap is not None else None
         self._taps: list = []
+        self.seconds = 0.0
+        """Time spent recording, in the evaluation's own thread (what recording costs it)."""
 
     def tap(self, key: str, message: Message) -> None:
         """What a robot publishes (the in-process robot calls this where a service would publish)."""
+        started = time.perf_counter()
         try:
-            self.view.observe(key, message)
-        except Exception:  # a picture is never worth an episode
-            log.exception("rerun: could not log %s", type(message).__name__)
+            if self.view is not None:
+                self.view.observe(key, message)
+            if self.bag is not None:
+                self.bag.write(key, message)
+        except Exception:  # a recording is never worth an episode
+            log.exception("could not record %s on %s", type(message).__name__, key)
+        finally:
+            self.seconds += time.perf_counter() - started
 
     def watch(self, bus) -> None:
         """Everything on the evaluator's bus (services mode)."""
@@ -48,10 +65,22 @@ class EvalRecording:
     def backend(self, backend) -> Recorded:
         return Recorded(backend, self)
 
-    def close(self):
+    def close(self) -> list[str]:
+        """Finish the recordings; a line for the user about each."""
         for tap in self._taps:
             tap.close()
-        return self.view.close()
+        started = time.perf_counter()
+        lines = []
+        if self.view is not None:
+            recorded = self.view.close()
+            if recorded is not None:
+                lines.append(f"rerun: {recorded} ({self.view.recordings} episodes; open with `rerun {recorded}`)")
+        if self.bag is not None:
+            self.bag.close()
+            lines.append(f"mcap: {self.bag.path} ({self.bag.counts.total()} messages on {len(self.bag.counts)} keys)")
+        lines.append(f"recording cost {self.seconds:.2f} s while the episodes ran, {time.perf_counter() - started:.2f} s "
+                     "to finish the files")
+        return lines
 
 
 class Recorded:
@@ -70,13 +99,14 @@ class Recorded:
 
     async def reset(self, command: ResetCommand) -> ResetResult:
         self.recording.tap(keys.sim("reset", self.robot_id), command)
-        try:
-            from lgr_cli.evaluation.pictures import target_footprints
+        if self.recording.view is not None:
+            try:
+                from lgr_cli.evaluation.pictures import target_footprints
 
-            footprints = target_footprints(command.house, command.target)
-            self.recording.view.ground_truth(self.robot_id, command.episode_id, footprints)
-        except Exception as exc:  # no ground truth to draw: the recording goes on without it
-            log.warning("rerun: no ground-truth footprints for %s: %s", command.episode_id, exc)
+                footprints = target_footprints(command.house, command.target)
+                self.recording.view.ground_truth(self.robot_id, command.episode_id, footprints)
+            except Exception as exc:  # no ground truth to draw: the recording goes on without it
+                log.warning("rerun: no ground-truth footprints for %s: %s", command.episode_id, exc)
         return await self.inner.reset(command)
 
     async def navigate(self, command: NavigateCommand) -> NavigateResult:
