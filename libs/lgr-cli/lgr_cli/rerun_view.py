@@ -34,8 +34,9 @@ instance masks they are drawn (`views/{i}/instances`, labelled by object type). 
 the planned path are not published on the bus (they travel in queries): a bus tap shows them
 when the evaluator tells it (`lgr eval --rerun`), a live `lgr rerun` does not.
 
-Nothing here slows what it watches: Rerun batches and writes on its own threads, and a gRPC
-sink whose viewer is not running buffers (bounded by Rerun) and never fails a `log` call.
+Nothing here slows what it watches: `observe` only queues, and the view's own thread does the
+Rerun work. A live sink whose viewer is not running (the SDK then blocks seconds in connect and
+disconnect) drops what does not fit its queue, counted; a file sink keeps everything.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ import argparse
 import asyncio
 import logging
 import os
+import queue
 import shutil
 import signal
 import subprocess
@@ -392,14 +394,19 @@ class EpisodeLog:
 
 # -- the view ------------------------------------------------------------------------------------
 class RerunView:
-    """Contract messages in, one Rerun recording per episode out. Thread-safe."""
+    """Contract messages in, one Rerun recording per episode out. Thread-safe: callers only
+    queue; one thread of the view's own does the Rerun work, in arrival order."""
 
-    def __init__(self, sink: Sink, max_open: int = 16) -> None:
+    def __init__(self, sink: Sink, max_open: int = 16, capacity: int = 256) -> None:
         self.sink, self.max_open = sink, max_open
         self.episodes: OrderedDict[tuple[str, str], EpisodeLog] = OrderedDict()
         self.recordings = 0
         self.skipped = 0
-        self._lock = threading.Lock()
+        self.dropped = 0
+        """Messages a live sink let go because its viewer did not keep up (or is not there)."""
+        self.failures = 0
+        self._queue: queue.Queue = queue.Queue(maxsize=capacity)
+        self._closed = False
         self._url: str | None = None
         self._parts: list[Path] = []
         self._parts_dir: Path | None = None
@@ -422,6 +429,8 @@ class RerunView:
             self._hub = rr.RecordingStream(APPLICATION_ID, recording_id="lgr-live")
             self._hub.spawn(port=sink.grpc_port, connect=False)
             self._url = f"rerun+http://127.0.0.1:{sink.grpc_port}/proxy"
+        self._thread = threading.Thread(target=self._work, name="rerun view", daemon=True)
+        self._thread.start()
 
     @property
     def url(self) -> str | None:
@@ -451,7 +460,10 @@ class RerunView:
         return episode
 
     def observe(self, key: str, message: Message) -> None:
-        """Log a message as it travelled on `key`; messages without an episode are skipped."""
+        """Log a message as it travelled on `key` (messages without an episode are skipped).
+        Returns at once: the Rerun work is done on the view's own thread. A file sink waits for
+        room in the queue (a recording keeps everything); a live one drops and counts
+        (`dropped`) when the viewer cannot keep up, or is not there."""
         episode_id = getattr(message, "episode_id", None)
         if not episode_id:
             self.skipped += 1
@@ -460,43 +472,75 @@ class RerunView:
             robot = keys.robot_of(key)
         except ValueError:
             robot = getattr(message, "robot_id", None) or "robot"
-        with self._lock:
-            self._episode(robot, episode_id).observe(message)
+        self._put((robot, episode_id, message))
+
+    def ground_truth(self, robot: str, episode_id: str, footprints: list[np.ndarray]) -> None:
+        self._put((robot, episode_id, list(footprints)))
+
+    def _put(self, item: tuple) -> None:
+        if self._closed:
+            return
+        if self.sink.kind == "file":
+            self._queue.put(item)
+            return
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            self.dropped += 1
+
+    def _work(self) -> None:
+        while (item := self._queue.get()) is not _STOP:
+            robot, episode_id, payload = item
+            try:
+                episode = self._episode(robot, episode_id)
+                if isinstance(payload, list):
+                    log_ground_truth(episode.rec, episode.root, payload)
+                else:
+                    episode.observe(payload)
+            except Exception:  # one bad message never stops the view
+                self.failures += 1
+                log.exception("rerun: could not log %s", type(payload).__name__)
 
     def _finish(self, episode: EpisodeLog) -> None:
         if not episode.framed:  # never had a map: the layout without a camera
             episode.rec.send_blueprint(blueprint(episode.root), make_active=True, make_default=True)
-        _finish(episode.rec, self._flush_s)
-
-    def ground_truth(self, robot: str, episode_id: str, footprints: list[np.ndarray]) -> None:
-        with self._lock:
-            episode = self._episode(robot, episode_id)
-            log_ground_truth(episode.rec, episode.root, footprints)
+        if self.sink.kind == "file":
+            _finish(episode.rec, self._flush_s)
+        else:  # a viewer that is not there makes the SDK wait seconds to give up: not on us
+            threading.Thread(target=_finish, args=(episode.rec, self._flush_s), daemon=True).start()
 
     def close(self) -> Path | None:
-        """Flush every recording; a file sink merges them into its .rrd and returns its path."""
-        with self._lock:
-            for episode in self.episodes.values():
-                self._finish(episode)
-            self.episodes.clear()
-            if self._hub is not None:
-                _finish(self._hub, self._flush_s)
-            if self._parts_dir is None:
-                return None
-            out = Path(self.sink.target)
-            try:
-                parts = [p for p in self._parts if p.is_file()]
-                if len(parts) == 1:
-                    shutil.move(parts[0], out)
-                elif parts:
-                    merged = subprocess.run([rerun_cli(), "rrd", "merge", *map(str, parts), "-o", str(out)],
-                                            capture_output=True, text=True)
-                    if merged.returncode != 0:
-                        raise RuntimeError(f"rerun rrd merge failed: {merged.stderr.strip()[-500:]}")
-            finally:
-                shutil.rmtree(self._parts_dir, ignore_errors=True)
-                self._parts_dir = None
-            return out if out.is_file() else None
+        """Log what is queued, flush every recording; a file sink merges them into its .rrd and
+        returns its path. A live sink is let go without waiting for its viewer."""
+        if self._closed:
+            return None
+        self._closed = True
+        self._queue.put(_STOP)
+        self._thread.join()
+        for episode in self.episodes.values():
+            self._finish(episode)
+        self.episodes.clear()
+        if self._hub is not None:
+            _finish(self._hub, self._flush_s)
+        if self._parts_dir is None:
+            return None
+        out = Path(self.sink.target)
+        try:
+            parts = [p for p in self._parts if p.is_file()]
+            if len(parts) == 1:
+                shutil.move(parts[0], out)
+            elif parts:
+                merged = subprocess.run([rerun_cli(), "rrd", "merge", *map(str, parts), "-o", str(out)],
+                                        capture_output=True, text=True)
+                if merged.returncode != 0:
+                    raise RuntimeError(f"rerun rrd merge failed: {merged.stderr.strip()[-500:]}")
+        finally:
+            shutil.rmtree(self._parts_dir, ignore_errors=True)
+            self._parts_dir = None
+        return out if out.is_file() else None
+
+
+_STOP = object()
 
 
 def _finish(rec: rr.RecordingStream, timeout_s: float) -> None:
@@ -556,6 +600,7 @@ def main(argv: list[str] | None = None) -> int:
             bus.close()
             out = view.close()
             print(f"lgr rerun: {view.recordings} recordings, {tap.counters.get('tap_received'):.0f} messages"
+                  + (f", {view.dropped} not shown (viewer behind)" if view.dropped else "")
                   + (f", {tap.counters.get('tap_dropped'):.0f} dropped" if tap.counters.get("tap_dropped") else "")
                   + (f"; wrote {out}" if out else ""), flush=True)
 
