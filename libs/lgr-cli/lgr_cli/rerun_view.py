@@ -405,6 +405,8 @@ class RerunView:
         self.dropped = 0
         """Messages a live sink let go because its viewer did not keep up (or is not there)."""
         self.failures = 0
+        self.unreachable = False
+        """Whether a live sink's viewer could not be reached when closing."""
         self._queue: queue.Queue = queue.Queue(maxsize=capacity)
         self._closed = False
         self._url: str | None = None
@@ -509,6 +511,14 @@ class RerunView:
         else:  # a viewer that is not there makes the SDK wait seconds to give up: not on us
             threading.Thread(target=_finish, args=(episode.rec, self._flush_s), daemon=True).start()
 
+    def _finish_live(self, episode: EpisodeLog) -> None:
+        if not episode.framed:
+            episode.rec.send_blueprint(blueprint(episode.root), make_active=True, make_default=True)
+        if not _finish(episode.rec, self._flush_s, disconnect=False):
+            self.unreachable = True
+            return  # disconnecting a dead connection blocks for seconds
+        episode.rec.disconnect()
+
     def close(self) -> Path | None:
         """Log what is queued, flush every recording; a file sink merges them into its .rrd and
         returns its path. A live sink is let go without waiting for its viewer."""
@@ -517,8 +527,20 @@ class RerunView:
         self._closed = True
         self._queue.put(_STOP)
         self._thread.join()
-        for episode in self.episodes.values():
-            self._finish(episode)
+        if self.sink.kind == "file":
+            for episode in self.episodes.values():
+                self._finish(episode)
+        else:  # every recording at once, each given the short flush timeout, then let go
+            finishing = [threading.Thread(target=self._finish_live, args=(e,), daemon=True)
+                         for e in self.episodes.values()]
+            for thread in finishing:
+                thread.start()
+            for thread in finishing:
+                thread.join(self._flush_s + 1.0)
+            if self.unreachable:
+                # Else the SDK's exit hook gives every dead connection 5 s more: drop instead.
+                log.warning("rerun: the viewer at %s was not reachable; what it missed is dropped", self._url)
+                rr.unregister_shutdown()
         self.episodes.clear()
         if self._hub is not None:
             _finish(self._hub, self._flush_s)
@@ -543,14 +565,17 @@ class RerunView:
 _STOP = object()
 
 
-def _finish(rec: rr.RecordingStream, timeout_s: float) -> None:
+def _finish(rec: rr.RecordingStream, timeout_s: float, disconnect: bool = True) -> bool:
+    """Flush (and disconnect) a recording; False when its sink did not take everything in time."""
+    ok = True
     try:
         rec.flush(timeout_sec=timeout_s)
-    except TypeError:  # older SDKs take no timeout
-        rec.flush()
     except Exception as exc:  # a viewer that went away: never fatal
         log.warning("rerun flush failed: %s", exc)
-    rec.disconnect()
+        ok = False
+    if disconnect:
+        rec.disconnect()
+    return ok
 
 
 # -- `lgr rerun`: the bus tap into Rerun --------------------------------------------------------------
