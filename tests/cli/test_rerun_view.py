@@ -213,7 +213,7 @@ def test_the_bus_tap_feeds_the_same_view_and_a_missing_viewer_breaks_nothing(mes
         assert entity in found, entity
     assert column(found["/r7/views/2/detections"], "Boxes2D:labels") == ["bed 0.90"]
 
-    # A viewer that is not running: logging and closing still return, nothing raises.
+    # A viewer that is not running: nothing waits for it, what it would have shown is counted.
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -221,7 +221,17 @@ def test_the_bus_tap_feeds_the_same_view_and_a_missing_viewer_breaks_nothing(mes
     for viewpoint in range(5):
         absent.observe(keys.views("r7"), views.model_copy(update={"viewpoint": viewpoint}))
     absent.close()
-    assert absent.recordings == 1
+    assert (absent.recordings, absent.dropped, absent.failures) == (0, 5, 0)
+
+    # One that is: it gets the recording (a gRPC server of the SDK's own stands in for it).
+    server = rr.RecordingStream("viewer-stand-in", recording_id="server")
+    url = server.serve_grpc(grpc_port=free_port())
+    present = RerunView(parse_sink(url))
+    for viewpoint in range(3):
+        present.observe(keys.views("r7"), views.model_copy(update={"viewpoint": viewpoint}))
+    present.close()
+    server.disconnect()
+    assert (present.recordings, present.dropped, present.failures, present.unreachable) == (1, 0, 0, False)
 
 
 def test_sinks_are_parsed_or_refused_clearly() -> None:

@@ -48,15 +48,18 @@ import os
 import queue
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
 import threading
+import time
 import zlib
 from collections import OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import numpy as np
 import rerun as rr
@@ -407,6 +410,8 @@ class RerunView:
         self.failures = 0
         self.unreachable = False
         """Whether a live sink's viewer could not be reached when closing."""
+        self._up: bool | None = None
+        self._probed_at = -1e9
         self._queue: queue.Queue = queue.Queue(maxsize=capacity)
         self._closed = False
         self._url: str | None = None
@@ -445,6 +450,8 @@ class RerunView:
         if episode is not None:
             self.episodes.move_to_end(key)
             return episode
+        if self.sink.kind == "grpc" and not self._reachable():
+            raise ViewerAway(self._url)
         rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{robot}/{episode_id}")
         if self._parts_dir is not None:
             part = self._parts_dir / f"{len(self._parts):05d}.rrd"
@@ -490,6 +497,22 @@ class RerunView:
         except queue.Full:
             self.dropped += 1
 
+    def _reachable(self) -> bool:
+        """Whether the viewer's gRPC port answers (checked at most every 2 s): the SDK would
+        block 5 s connecting to a port where nothing listens, and as long again to let go."""
+        now = time.monotonic()
+        if now - self._probed_at >= 2.0:
+            self._probed_at = now
+            url = urlsplit(self._url.replace("rerun+", "", 1) if self._url else "")
+            try:
+                with socket.create_connection((url.hostname or "127.0.0.1", url.port or DEFAULT_GRPC_PORT), 0.2):
+                    self._up = True
+            except OSError:
+                if self._up is not False:
+                    log.warning("rerun: no viewer at %s; dropping until one is there", self._url)
+                self._up = False
+        return bool(self._up)
+
     def _work(self) -> None:
         while (item := self._queue.get()) is not _STOP:
             robot, episode_id, payload = item
@@ -499,6 +522,8 @@ class RerunView:
                     log_ground_truth(episode.rec, episode.root, payload)
                 else:
                     episode.observe(payload)
+            except ViewerAway:
+                self.dropped += 1
             except Exception:  # one bad message never stops the view
                 self.failures += 1
                 log.exception("rerun: could not log %s", type(payload).__name__)
@@ -563,6 +588,10 @@ class RerunView:
 
 
 _STOP = object()
+
+
+class ViewerAway(Exception):
+    """The gRPC viewer is not listening: the message is dropped (counted), nothing waits."""
 
 
 def _finish(rec: rr.RecordingStream, timeout_s: float, disconnect: bool = True) -> bool:
