@@ -217,3 +217,25 @@ def test_a_contact_sheet_per_viewpoint_from_a_recording(tmp_path):
     best = image[HEADER_H + 240 + CAPTION_H:, 320:640]  # view 5: second row, second column, framed in green
     assert (best[1:3, 1:300] == BEST).all()
     assert not (image[HEADER_H:HEADER_H + 3, 0:300] == BEST).all()  # view 0 is not framed
+
+
+def test_another_mcap_implementation_reads_the_file(tmp_path):
+    """Rerun's MCAP importer (the Rust `mcap` crate, not the Python package that wrote it) sees the
+    profile, every channel with its named schema and the message counts."""
+    import pytest
+
+    chunk = pytest.importorskip("rerun.chunk", reason="rerun-sdk is not installed (lgr-cli[rerun])")
+    from lgr_cli.bag import BagWriter
+
+    path = tmp_path / "other.mcap"
+    writer = BagWriter(path)
+    for i in range(3):
+        writer.write(keys.pose(ROBOT), PoseMessage(robot_id=ROBOT, episode_id=EPISODE, pose=RobotPose(x=i, z=0)))
+    writer.write(keys.views(ROBOT), views_message(SCENE, 2.0, 1.5, robot_id=ROBOT, episode_id=EPISODE, viewpoint=0))
+    writer.close()
+    info = chunk.McapReader(path).info()
+    assert (info.profile, info.message_count, info.statistics_present) == ("lgr", 4, True)
+    channels = {c.topic: c for c in info.channels}
+    assert {t: (c.schema.name, c.schema.encoding, c.message_encoding, c.message_count) for t, c in channels.items()} == {
+        "lgr/robot0/pose": ("lgr_common.messages.PoseMessage.v1", "jsonschema", "json", 3),
+        "lgr/robot0/views": ("lgr_common.messages.ViewsMessage.v1", "jsonschema", "json", 1)}

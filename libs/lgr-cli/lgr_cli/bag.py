@@ -4,8 +4,10 @@
     lgr replay run.mcap [--rate 1|2|max] [--key 'lgr/*/views' --key ...]
 
 The file, as Foxglove and the `mcap` tools read it:
-- one channel per concrete key (`lgr/robot0/views`), `message_encoding` **json**: the message as
-  pydantic writes it (`model_dump_json()`, binary blobs such as PNG images as base64 text);
+- one channel per concrete key (`lgr/robot0/views`) and message type (a query key recorded by
+  `lgr eval --record` carries the command and its result: two channels of the same topic),
+  `message_encoding` **json**: the message as pydantic writes it (`model_dump_json()`, binary
+  blobs such as PNG images as base64 text);
 - one schema per message type, named `lgr_common.messages.<Model>.v<version>` (for example
   `lgr_common.messages.ViewsMessage.v1`), `schema_encoding` **jsonschema**: the model's JSON
   Schema; the channel's metadata repeats the model and version (`lgr_model`, `lgr_version`);
@@ -86,7 +88,7 @@ class BagWriter:
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library="lgr")
         self._schemas: dict[type[Message], int] = {}
-        self._channels: dict[str, int] = {}
+        self._channels: dict[tuple[str, type[Message]], int] = {}
         self._sequence = 0
         self._lock = threading.Lock()
         self.counts: Counter[str] = Counter()
@@ -98,13 +100,13 @@ class BagWriter:
         publish_ns = int(time_s * 1e9) if time_s else log_time_ns
         data = message.model_dump_json().encode()
         with self._lock:
-            channel = self._channels.get(key)
+            channel = self._channels.get((key, model))
             if channel is None:
                 schema = self._schemas.get(model)
                 if schema is None:
                     schema = self._schemas[model] = self._writer.register_schema(
                         schema_name(model), SCHEMA_ENCODING, json.dumps(model.model_json_schema()).encode())
-                channel = self._channels[key] = self._writer.register_channel(
+                channel = self._channels[(key, model)] = self._writer.register_channel(
                     key, MESSAGE_ENCODING, schema, {"lgr_model": model.__name__, "lgr_version": str(_version(model))})
             self._writer.add_message(channel, log_time_ns, data, publish_ns, self._sequence)
             self._sequence += 1
@@ -174,8 +176,10 @@ def count_messages(path: Path) -> dict[str, int]:
         summary = make_reader(stream).get_summary()
     if summary is None or summary.statistics is None:
         return {}
-    topics = {cid: channel.topic for cid, channel in summary.channels.items()}
-    return {topics[cid]: n for cid, n in summary.statistics.channel_message_counts.items()}
+    counts: Counter[str] = Counter()
+    for cid, n in summary.statistics.channel_message_counts.items():
+        counts[summary.channels[cid].topic] += n
+    return dict(counts)
 
 
 async def replay(bus: Bus, path: Path, rate: float | None = 1.0, key_exprs: Iterable[str] | None = None) -> Counter[str]:
