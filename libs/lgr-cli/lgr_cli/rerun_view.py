@@ -285,9 +285,10 @@ def blueprint(root: str, map_state: MapState | None = None, views: int = 8) -> r
         cx = info.origin_x + info.cols * info.resolution_m / 2
         cz = info.origin_z + info.rows * info.resolution_m / 2
         height = 1.1 * max(info.cols, info.rows) * info.resolution_m + 2.0
-        # Straight down; the small +z offset of the eye turns the view so that x points right and z up.
-        eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=[cx, cz + 0.01, height], look_target=[cx, cz, 0],
-                                eye_up=[0, 0, 1])
+        # Straight down, the house's +z up the screen and +x to the right, as on the PNG pictures
+        # (checked in the web viewer: with Z as the eye's up the view came out turned 180°).
+        eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=[cx, cz, height], look_target=[cx, cz, 0],
+                                eye_up=[0, 1, 0])
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(rrb.Spatial3DView(name="map", origin=f"{root}/world", eye_controls=eye),
