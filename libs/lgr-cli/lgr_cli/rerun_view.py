@@ -201,12 +201,13 @@ def log_map(rec: rr.RecordingStream, root: str, state: MapState, target: str | N
             rgba[..., 3] = np.clip(scores / top, 0, 1) * 200
         rec.log(f"{root}/world/score_map", rr.GridMap(
             data=rgba.tobytes(), format=rr.components.ImageFormat(color_model="RGBA", **fmt),
-            cell_size=info.resolution_m, translation=_world(info.origin_x, info.origin_z, 0.01)))
+            # An opacity below 1 is what makes the viewer blend it (alpha alone is drawn opaque).
+            cell_size=info.resolution_m, translation=_world(info.origin_x, info.origin_z, 0.05), opacity=0.9))
     ranks = frontier_ranks(state)
     frontiers = sorted(state.frontiers, key=lambda f: ranks[f.id])
     top_score = max((f.score for f in frontiers), default=0.0) or 1.0
     rec.log(f"{root}/world/frontiers", rr.Points3D(
-        [_world(*f.representative_xz, 0.05) for f in frontiers], radii=0.09,
+        [_world(*f.representative_xz, 0.12) for f in frontiers], radii=0.09,
         colors=[_score_colour(f.score / top_score) for f in frontiers],
         labels=[f"f{f.id} #{ranks[f.id]} {f.score:.2f}" for f in frontiers], show_labels=True))
     cells = [f.cells.to_numpy().reshape(-1, 2) for f in frontiers]
@@ -214,7 +215,7 @@ def log_map(rec: rr.RecordingStream, root: str, state: MapState, target: str | N
     xs = info.origin_x + (cells_rc[:, 1] + 0.5) * info.resolution_m
     zs = info.origin_z + (cells_rc[:, 0] + 0.5) * info.resolution_m
     rec.log(f"{root}/world/frontier_cells", rr.Points3D(
-        np.stack([xs, zs, np.full_like(xs, 0.02)], axis=1), radii=info.resolution_m / 2, colors=FRONTIER))
+        np.stack([xs, zs, np.full_like(xs, 0.08)], axis=1), radii=info.resolution_m / 2, colors=FRONTIER))
     wanted = (target or "").strip().lower()
     rec.log(f"{root}/world/objects", rr.Points3D(
         [_world(o.position[0], o.position[2], o.position[1]) for o in state.objects], radii=0.1,
@@ -240,13 +241,13 @@ def log_pose(rec: rr.RecordingStream, root: str, x: float, z: float, yaw_deg: fl
 
 
 def log_path(rec: rr.RecordingStream, entity: str, points: Iterable[tuple[float, float]], colour) -> None:
-    strip = [_world(x, z, 0.03) for x, z in points]
+    strip = [_world(x, z, 0.1) for x, z in points]
     if len(strip) >= 2:
         rec.log(entity, rr.LineStrips3D([strip], colors=colour, radii=0.03))
 
 
 def log_ground_truth(rec: rr.RecordingStream, root: str, footprints: Iterable[np.ndarray]) -> None:
-    strips = [[_world(x, z, 0.04) for x, z in np.vstack([f, f[:1]])] for f in footprints if len(f)]
+    strips = [[_world(x, z, 0.1) for x, z in np.vstack([f, f[:1]])] for f in footprints if len(f)]
     rec.log(f"{root}/world/target/ground_truth", rr.LineStrips3D(strips, colors=TARGET, radii=0.04), static=True)
 
 
