@@ -7,6 +7,12 @@ start at `LGR_ZENOH_BASE_PORT` (default 7451).
 
 This is the insecure loopback mode (no TLS, no authentication: one machine only), and it says so
 on start; the secure mode for a network is docker-compose.yml's, set up by `lgr certs`.
+
+`--rerun [SINK]` (or `LGR_RERUN=SINK`) also runs `lgr rerun`, a bus tap that streams every robot's
+views, detections, maps and poses to Rerun (default `web`: the SDK's web viewer on
+http://127.0.0.1:9090; `rerun+http://HOST:9876/proxy` for a viewer already running, `spawn` for
+the native one, `FILE.rrd` to save). It is a sixth supervised process: the services do not know
+it is there, and a viewer that is not running slows none of them.
 """
 
 from __future__ import annotations
@@ -37,12 +43,14 @@ def commands(ranker_url: str) -> dict[str, list[str]]:
     }
 
 
-def specs(services: list[str], ranker_workers: int) -> list[ProcessSpec]:
+def specs(services: list[str], ranker_workers: int, rerun: str | None = None) -> list[ProcessSpec]:
     lgr = [sys.executable, "-m", "lgr_cli"]
     command = commands(os.environ.get("LGR_RANKER_URL") or DEFAULT_RANKER_URL)
     out = [ProcessSpec(name, lgr + command[name]) for name in services]
     if "ranker" in services:
         out += [ProcessSpec(f"ranker-worker-{i}", lgr + ["ranker", "worker"]) for i in range(ranker_workers)]
+    if rerun:
+        out.append(ProcessSpec("rerun", lgr + ["rerun", "--sink", rerun]))
     return out
 
 
@@ -52,6 +60,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="comma-separated subset to start (default: all five)")
     parser.add_argument("--ranker-workers", type=int, default=None,
                         help="ranker worker processes (default: 1 with LGR_REDIS_URL set, else 0)")
+    parser.add_argument("--rerun", nargs="?", const="web", default=os.environ.get("LGR_RERUN") or None, metavar="SINK",
+                        help="also stream everything to Rerun (default sink: web; or FILE.rrd, "
+                             "rerun+http://HOST:PORT/proxy, spawn); LGR_RERUN sets the same")
     args = parser.parse_args(argv)
     services = [s.strip() for s in args.services.split(",") if s.strip()]
     unknown = sorted(set(services) - set(SERVICES))
@@ -59,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown services {unknown}; choose from {list(SERVICES)}")
     load_service_settings(services)  # a wrong setting stops here, before any service starts
     workers = args.ranker_workers if args.ranker_workers is not None else (1 if os.environ.get("LGR_REDIS_URL") else 0)
-    supervisor = Supervisor(specs(services, workers))
+    supervisor = Supervisor(specs(services, workers, args.rerun))
     settings = LgrSettings()
     listen, connect = settings.zenoh_endpoints(services[0] if services else None)
     supervisor.write(f"lgr up: zenoh {security.posture(settings, listen, connect)}")
