@@ -6,7 +6,8 @@ so both modes see the same thing; `views_at` and `ground_truth` are evaluation h
 raise `EpisodeError` when no house is loaded.
 
 Houses (parsed, plan view, ground truth) are cached per process by content and shared by every
-robot; each Simulator keeps its own worlds (pybullet clients), a few houses deep.
+robot; each Simulator keeps its own worlds (pybullet clients): a few houses deep with the tiny
+renderer, one with EGL (`_world_for` says why).
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ log = logging.getLogger(__name__)
 BACKOFF_M = 1e-3
 """The bumper stops the robot this far (at least) before the contact point."""
 WORLDS_PER_ROBOT = 3
+"""Worlds a robot keeps with the tiny renderer; with EGL it keeps one (see `_world_for`)."""
 
 
 @dataclass(frozen=True)
@@ -278,11 +280,16 @@ class Simulator:
         key = loaded.house.digest
         world = self._worlds.get(key)
         if world is None:
-            world = World(loaded.house, self.config)
-            self._worlds[key] = world
-            while len(self._worlds) > WORLDS_PER_ROBOT:
+            # pybullet's EGL plugin makes its context current once, when it loads, and unloading
+            # one releases the thread's context: two EGL worlds on a thread render into each
+            # other's context (wrong images, then SIGSEGV in getCameraImage). So a robot that may
+            # render with EGL closes its world before it builds the next; tiny worlds are cached.
+            keep = WORLDS_PER_ROBOT - 1 if self.config.render.renderer == "tiny" else 0
+            while len(self._worlds) > keep:
                 _, old = self._worlds.popitem(last=False)
                 old.close()
+            world = World(loaded.house, self.config)
+            self._worlds[key] = world
         self._worlds.move_to_end(key)
         return world
 

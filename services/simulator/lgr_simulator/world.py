@@ -22,6 +22,8 @@ import logging
 import math
 import os
 import sys
+import threading
+import weakref
 import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -84,6 +86,10 @@ def _structure_color(name: str, base: tuple[float, float, float], spread: float)
 
 
 _LIBC = ctypes.CDLL(None)
+_EGL_CURRENT = threading.local()
+"""`.world`: a weak reference to the World whose EGL context is current on this thread. The
+plugin makes its context current only when it loads, and unloading one releases the thread's
+context, so only the last EGL World a thread loaded, while it stays open, renders right."""
 
 
 @contextlib.contextmanager
@@ -148,6 +154,7 @@ class World:
         if plugin < 0:
             log.warning("EGL renderer plugin did not load; using the tiny renderer")
             return "tiny"
+        _EGL_CURRENT.world = weakref.ref(self)
         return "egl"
 
     def _build(self, config: SimulatorConfig) -> np.ndarray:
@@ -207,6 +214,9 @@ class World:
         forward = _to_bullet(*transform[:3, 2])
         up = _to_bullet(*(-transform[:3, 1]))
         view = self.client.computeViewMatrix(eye, [e + f for e, f in zip(eye, forward)], up)
+        if self.renderer == "egl" and getattr(_EGL_CURRENT, "world", lambda: None)() is not self:
+            raise RuntimeError("this World's EGL context is not current on this thread (another EGL World was "
+                               "loaded or closed here since): close the others first, one EGL World per thread")
         with stdout_to_stderr():
             _, _, rgba, depth_buffer, segmentation = self.client.getCameraImage(
                 render.width, render.height, view, self._projection,
@@ -229,6 +239,8 @@ class World:
         return Frame(rgb, depth, instances, transform)
 
     def close(self) -> None:
+        if self.renderer == "egl":
+            _EGL_CURRENT.world = lambda: None  # unloading an EGL plugin releases the thread's context
         try:
             with stdout_to_stderr():
                 self.client.disconnect()

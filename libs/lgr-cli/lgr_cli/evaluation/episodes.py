@@ -29,7 +29,7 @@ from lgr_common.logs import setup_logging
 from lgr_common.messages import EpisodesQuery, EpisodeSpec, HouseRef
 
 from lgr_cli.evaluation.report import sort_records, summary_markdown, write_results
-from lgr_cli.evaluation.runner import EpisodeRecord, EpisodeTask, run_task
+from lgr_cli.evaluation.runner import EpisodeRecord, EpisodeTask, run_task, run_task_retrying
 
 log = logging.getLogger(__name__)
 POLICIES = "random,nearest,lgr,lgr-fused"
@@ -50,6 +50,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--pictures", type=int, default=2, help="episodes per house and policy drawn as PNG")
     parser.add_argument("--max-viewpoints", type=int, default=40)
     parser.add_argument("--max-distance", type=float, default=200.0, help="metres")
+    parser.add_argument("--recycle-every", type=int, default=0, metavar="N",
+                        help="inprocess, --jobs > 1: replace each worker process after N episodes (default 0: never)")
     parser.add_argument("--resume", action="store_true",
                         help="keep the records of DIR/episodes.jsonl and run only the missing episodes")
     parser.add_argument("--log-level", default="WARNING")
@@ -62,6 +64,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error(f"unknown policies {unknown}; choose from {sorted(KNOWN)}")
     if args.episodes < 1 or args.jobs < 1:
         parser.error("--episodes and --jobs must be >= 1")
+    if args.recycle_every < 0:
+        parser.error("--recycle-every must be >= 0")
     for house in args.house:
         if not house.is_file():
             parser.error(f"no such house file: {house}")
@@ -169,7 +173,8 @@ def _collect(houses: list[HouseRef], results: Iterable) -> Episodes:
     return out
 
 
-async def run_inprocess(args: argparse.Namespace, progress: Progress) -> None:
+async def run_inprocess(args: argparse.Namespace, progress: Progress) -> dict:
+    """Runs the episodes; returns what happened to the worker processes (for the meta)."""
     houses = [house_ref(p, inline=False) for p in args.house]
     tasks = progress.start(make_tasks(args, await sample_inprocess(houses, args.episodes, args.seed)))
     if args.jobs == 1:
@@ -181,11 +186,13 @@ async def run_inprocess(args: argparse.Namespace, progress: Progress) -> None:
                 progress.update(await _guarded(robot, task))
         finally:
             robot.close()
-    else:
-        from lgr_cli.evaluation.inprocess import run_parallel
+        return {}
+    from lgr_cli.evaluation.workers import PoolReport, run_parallel
 
-        for record in run_parallel(tasks, args.jobs):
-            progress.update(record)
+    report = PoolReport()
+    for record in run_parallel(tasks, args.jobs, recycle_every=args.recycle_every, report=report):
+        progress.update(record)
+    return {"workers": report.to_json()}
 
 
 async def run_services(args: argparse.Namespace, progress: Progress,
@@ -209,17 +216,18 @@ async def run_services(args: argparse.Namespace, progress: Progress,
 
         async def drive(robot: ServicesRobot) -> None:
             while not queue.empty():
-                progress.update(await _guarded(robot, queue.get_nowait()))
+                progress.update(await _guarded(robot, queue.get_nowait(), retry=True))
 
         await asyncio.gather(*(drive(robot) for robot in robots))
     finally:
         bus.close()
 
 
-async def _guarded(backend, task: EpisodeTask) -> EpisodeRecord:
-    """One episode; a bug that escapes it is recorded as that episode's error, and the run goes on."""
+async def _guarded(backend, task: EpisodeTask, retry: bool = False) -> EpisodeRecord:
+    """One episode; a bug that escapes it is recorded as that episode's error, and the run goes on.
+    `retry`: an episode that lost a service is run again (`run_task_retrying`)."""
     try:
-        return await run_task(backend, task)
+        return await (run_task_retrying(backend, task) if retry else run_task(backend, task))
     except Exception as exc:
         log.exception("episode %s failed", task.episode_id)
         return EpisodeRecord.failed(task, f"{type(exc).__name__}: {exc}")
@@ -247,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     try:
         runner = run_inprocess if args.mode == "inprocess" else run_services
-        asyncio.run(runner(args, progress))
+        extra = asyncio.run(runner(args, progress)) or {}
     except LgrError as exc:
         print(f"lgr eval: {exc.message}", file=sys.stderr)
         return 1
@@ -259,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     meta = {"command": command, "mode": args.mode, "seed": args.seed, "jobs": args.jobs,
             "houses": [str(h) for h in args.house], "policies": args.policy_list, "episodes_per_house": args.episodes,
             "wall_s": round(wall_s, 1), "episodes_run": ran, "resumed": resumed,
-            "episodes_per_minute": round(ran / wall_s * 60, 2) if wall_s and ran else None}
+            "episodes_per_minute": round(ran / wall_s * 60, 2) if wall_s and ran else None, **extra}
     results = write_results(args.out, sort_records(records, args.policy_list), meta)
     print(summary_markdown(results["summary"], meta))
     pictures = sorted((args.out / "pictures").glob("*.png")) if (args.out / "pictures").is_dir() else []

@@ -9,18 +9,13 @@
 episode's map), and the evaluator's `Backend` on top. Every core is configured from the same
 `LGR_*` settings classes the services read, so both modes run the same configuration.
 
-`--jobs J` runs J worker processes, one robot each; an episode's result does not depend on which
-worker ran it (every seed comes from the episode, never from the worker or the order).
+`--jobs J` runs J worker processes, one robot each (`lgr_cli.evaluation.workers`).
 """
 
 from __future__ import annotations
 
-import asyncio
+import dataclasses
 import logging
-import multiprocessing
-from collections.abc import Iterator
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 
 from lgr_common.errors import ContractError, EpisodeError
 from lgr_common.messages import (
@@ -41,7 +36,6 @@ from lgr_common.messages import (
     ViewsMessage,
 )
 
-from lgr_cli.evaluation.runner import EpisodeRecord, EpisodeTask, run_task
 
 log = logging.getLogger(__name__)
 
@@ -49,7 +43,8 @@ log = logging.getLogger(__name__)
 class InProcessRobot:
     """One robot's simulator, detector, mapper and ranker, and the navigator driving them."""
 
-    def __init__(self, robot_id: str = "robot0") -> None:
+    def __init__(self, robot_id: str = "robot0", renderer: str | None = None) -> None:
+        """`renderer` overrides LGR_SIM_RENDERER (`tiny` for a house whose EGL workers crash)."""
         # Imported here: a service package is only needed when this mode runs.
         from lgr_mapper.settings import MapperSettings
         from lgr_navigator.settings import NavigatorSettings
@@ -61,7 +56,11 @@ class InProcessRobot:
         from lgr_simulator.simulator import Simulator
 
         self.robot_id = robot_id
-        self.simulator = Simulator(robot_id, SimulatorSettings().config())
+        config = SimulatorSettings().config()
+        if renderer is not None:
+            config = dataclasses.replace(config, render=dataclasses.replace(config.render, renderer=renderer))
+        self.renderer_choice = renderer
+        self.simulator = Simulator(robot_id, config)
         self.detector = build_detector(PerceptionSettings().config())
         self.ranker = Ranker.from_settings(RankerSettings())
         self.mapper_config = MapperSettings().mapper_config()
@@ -124,68 +123,3 @@ class InProcessRobot:
 
     def close(self) -> None:
         self.simulator.close()
-
-
-# -- worker processes --------------------------------------------------------------------------
-_robot: InProcessRobot | None = None
-_loop: asyncio.AbstractEventLoop | None = None
-MAX_POOL_RESTARTS = 5
-
-
-def _init_worker(robot_prefix: str, counter) -> None:
-    global _robot, _loop
-    from lgr_common.logs import setup_logging
-
-    setup_logging("eval", "WARNING")
-    with counter.get_lock():  # each worker process is one robot; its id enters no result
-        index = counter.value
-        counter.value += 1
-    _robot = InProcessRobot(f"{robot_prefix}{index}")
-    _loop = asyncio.new_event_loop()
-
-
-def _run_in_worker(task: EpisodeTask) -> EpisodeRecord:
-    assert _robot is not None and _loop is not None
-    return _loop.run_until_complete(run_task(_robot, task))
-
-
-def run_parallel(tasks: list[EpisodeTask], jobs: int, robot_prefix: str = "eval") -> Iterator[EpisodeRecord]:
-    """Run tasks on `jobs` worker processes (spawned: no state leaks from this process), yielding
-    records as they finish (in completion order).
-
-    A worker that dies (a native crash in a renderer, say) breaks the pool: the unfinished tasks
-    are run again on a fresh one, up to MAX_POOL_RESTARTS times, and recorded as errors after
-    that; a task that raises is recorded as an error. Nothing hangs."""
-    context = multiprocessing.get_context("spawn")
-    counter = context.Value("i", 0)
-    pending = dict(enumerate(tasks))
-    for attempt in range(MAX_POOL_RESTARTS + 1):
-        pool = ProcessPoolExecutor(jobs, mp_context=context, initializer=_init_worker, initargs=(robot_prefix, counter))
-        futures = {pool.submit(_run_in_worker, task): i for i, task in pending.items()}
-        try:
-            for future in as_completed(futures):
-                record = _record(future, pending[futures[future]])
-                del pending[futures[future]]
-                yield record
-        except BrokenProcessPool as exc:
-            log.warning("a worker process died (%s); %d episodes left, restart %d of %d", exc, len(pending),
-                        attempt + 1, MAX_POOL_RESTARTS)
-            for future, i in futures.items():  # keep what finished before the crash
-                if i in pending and future.done() and not isinstance(future.exception(), BrokenProcessPool):
-                    yield _record(future, pending.pop(i))
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
-        if not pending:
-            return
-    for task in pending.values():
-        yield EpisodeRecord.failed(task, f"worker processes crashed {MAX_POOL_RESTARTS + 1} times")
-
-
-def _record(future: Future, task: EpisodeTask) -> EpisodeRecord:
-    exc = future.exception()
-    if exc is None:
-        return future.result()
-    if isinstance(exc, BrokenProcessPool):
-        raise exc
-    log.error("episode %s failed: %r", task.episode_id, exc)
-    return EpisodeRecord.failed(task, f"{type(exc).__name__}: {exc}")

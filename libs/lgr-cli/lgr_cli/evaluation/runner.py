@@ -7,12 +7,14 @@ A `Backend` is what differs between `--mode inprocess` (the five cores in this p
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Protocol
 
+from lgr_common.errors import ErrorCode
 from lgr_common.messages import (
     EpisodeSpec,
     HouseRef,
@@ -90,7 +92,36 @@ class EpisodeRecord:
                    stop_reason="error", target_seen=False, bumps=0, error=error)
 
 
+LOST_SERVICE = frozenset({ErrorCode.TIMEOUT, ErrorCode.TRANSPORT, ErrorCode.NO_EPISODE})
+"""Errors that say a service went away mid-episode (nobody answered, or a restarted simulator no
+longer knows the episode) rather than that the episode itself went wrong."""
+
+
 async def run_task(backend: Backend, task: EpisodeTask) -> EpisodeRecord:
+    return (await _run_once(backend, task))[0]
+
+
+async def run_task_retrying(backend: Backend, task: EpisodeTask, attempts: int = 3, wait_s: float = 300.0,
+                            pause_s: float = 2.0) -> EpisodeRecord:
+    """`--mode services`: an episode that lost a service (`LOST_SERVICE`: the simulator died and
+    `lgr up` restarts it, say) is run again from its reset. A reset that finds nobody waits for
+    the service to come back (up to `wait_s`); an episode that started and then lost a service
+    is run at most `attempts` times in all. The last try's record is returned either way."""
+    deadline = time.monotonic() + wait_s
+    started = 0
+    while True:
+        record, lost, reset_ok = await _run_once(backend, task)
+        started += reset_ok
+        if lost is None or started >= attempts or time.monotonic() > deadline:
+            return record
+        log.warning("episode %s lost a service (%s); running it again from its reset (%d of %d started)",
+                    task.episode_id, lost, started, attempts)
+        await asyncio.sleep(pause_s)
+
+
+async def _run_once(backend: Backend, task: EpisodeTask) -> tuple[EpisodeRecord, str | None, bool]:
+    """The record, what service was lost (a `LOST_SERVICE` error, or None) and whether the reset
+    succeeded."""
     spec, episode_id = task.spec, task.episode_id
     started = time.perf_counter()
     reset = await backend.reset(ResetCommand(episode_id=episode_id, house=task.house, start=spec.start,
@@ -103,6 +134,8 @@ async def run_task(backend: Backend, task: EpisodeTask) -> EpisodeRecord:
             max_viewpoints=task.max_viewpoints, max_distance_m=task.max_distance_m))
     judge = await backend.judge(JudgeQuery(episode_id=episode_id))
     wall_s = time.perf_counter() - started
+    lost = next((f"{e.code.value}: {e.message}" for e in (navigate.error, judge.error)
+                 if e is not None and e.code in LOST_SERVICE), None)
     if judge.error is not None:  # never judged: counts as a failure on l*
         judge = JudgeResult(episode_id=episode_id, shortest_path_m=spec.shortest_path_m,
                             distance_to_success_m=spec.shortest_path_m)
@@ -110,7 +143,7 @@ async def run_task(backend: Backend, task: EpisodeTask) -> EpisodeRecord:
     error = navigate.error.message if navigate.error is not None else None
     if error:
         log.warning("episode %s: %s", episode_id, error)
-    if task.picture is not None:
+    if task.picture is not None and lost is None:
         await _picture(backend, task, navigate, judge.success)
     return EpisodeRecord(
         house=spec.house_id, episode=spec.episode_id, policy=task.policy, target=spec.target,
@@ -119,7 +152,7 @@ async def run_task(backend: Backend, task: EpisodeTask) -> EpisodeRecord:
         ranker_calls=int(values["ranker_calls"]), wall_s=round(values["wall_s"], 3), soft_spl=values["soft_spl"],
         distance_to_success_m=values["distance_to_success_m"], stop_reason=navigate.stop_reason,
         target_seen=navigate.target_seen, bumps=navigate.bumps, error=error,
-    )
+    ), lost, reset.error is None
 
 
 async def _picture(backend: Backend, task: EpisodeTask, navigate: NavigateResult, success: bool) -> None:
