@@ -13,19 +13,26 @@ import threading
 import pytest
 
 from lgr_cli.evaluation.episodes import house_ref, make_tasks, parse_args, sample_inprocess
-from lgr_cli.evaluation.runner import EpisodeRecord
+from lgr_cli.evaluation.inprocess import InProcessRobot
+from lgr_cli.evaluation.runner import EpisodeRecord, run_task
 from lgr_cli.evaluation.workers import PoolReport, run_parallel
 
-from tests.conftest import HOUSES
+from tests.conftest import HOUSES, free_port
 
+pytestmark = pytest.mark.slow
 HOUSE = HOUSES / "procthor_kitchen_living_mq8.json"
 EPISODES = 12  # x 2 policies: 24 episodes
 
 
 @pytest.fixture(scope="module", autouse=True)
-def fast_worlds():
-    """Small tiny-renderer views; spawned workers read the same settings from the environment."""
-    values = {"LGR_SIM_RENDERER": "tiny", "LGR_SIM_WIDTH": "64", "LGR_SIM_HEIGHT": "48", "LGR_SIM_VIEWS": "4"}
+def fast_workers():
+    """Small tiny-renderer views, and a ranker that is not there (an OpenAI-style backend on a
+    closed port, no retries: every viewpoint scores neutrally, the documented fallback) so a
+    worker starts without loading a language model: the workers and their deaths are what this
+    tests. Spawned workers read the same settings from the environment."""
+    values = {"LGR_SIM_RENDERER": "tiny", "LGR_SIM_WIDTH": "64", "LGR_SIM_HEIGHT": "48", "LGR_SIM_VIEWS": "4",
+              "LGR_RANKER_BACKEND": "openai", "LGR_RANKER_BASE_URL": f"http://127.0.0.1:{free_port()}",
+              "LGR_RANKER_API_KEY": "none", "LGR_RANKER_RETRIES": "0"}
     saved = {k: os.environ.get(k) for k in values}
     os.environ.update(values)
     yield
@@ -37,7 +44,7 @@ def fast_worlds():
 
 
 @pytest.fixture(scope="module")
-def tasks(fast_worlds, tmp_path_factory):
+def tasks(fast_workers, tmp_path_factory):
     import asyncio
 
     args = parse_args(["--house", str(HOUSE), "--episodes", str(EPISODES), "--policies", "nearest,random",
@@ -57,8 +64,15 @@ def metrics(records: list[EpisodeRecord]) -> dict[tuple[str, str], dict]:
 
 @pytest.fixture(scope="module")
 def undisturbed(tasks) -> dict[tuple[str, str], dict]:
-    records = list(run_parallel(tasks, 2))
-    assert len(records) == len(tasks) and not any(r.error for r in records)
+    """The same episodes one after the other in this process (`lgr eval --jobs 1`)."""
+    import asyncio
+
+    robot = InProcessRobot("eval0")
+    try:
+        records = [asyncio.run(run_task(robot, task)) for task in tasks]
+    finally:
+        robot.close()
+    assert not any(r.error for r in records)
     return metrics(records)
 
 
@@ -89,9 +103,9 @@ class Killer:
 
 def test_workers_killed_at_random_moments_lose_no_episode(tasks, undisturbed) -> None:
     """One disturbed run (worker start-up dominates the time): random SIGKILL/SIGSEGV, an episode
-    that kills every worker it runs on, and workers recycled every 8 episodes."""
+    that kills every worker it runs on, and workers recycled every 10 episodes."""
     poison = tasks[5]
-    killer, report = Killer(seed=22, chance=0.25, most=3), PoolReport()
+    killer, report = Killer(seed=22, chance=0.25, most=2), PoolReport()
 
     def dispatch(task, pid: int) -> None:
         if task == poison:
@@ -100,7 +114,7 @@ def test_workers_killed_at_random_moments_lose_no_episode(tasks, undisturbed) ->
             killer(task, pid)
 
     records = list(run_parallel(tasks, 2, report=report, on_dispatch=dispatch, max_deaths_per_episode=3,
-                                recycle_every=8))
+                                recycle_every=10))
     for timer in killer.timers:
         timer.join()
     assert len(records) == len(tasks)

@@ -10,7 +10,7 @@ from lgr_common.messages import HouseRef
 from lgr_simulator import RenderConfig, Simulator, SimulatorConfig
 
 from tests.simulator.conftest import reset_inline
-from tests.simulator.houses import obj, single_room
+from tests.simulator.houses import obj, single_room, two_rooms
 
 WALL_FACE_X = 6.0 - 0.025  # the room's east wall, half its 5 cm thickness inside the room
 
@@ -116,3 +116,45 @@ def test_instance_ids_stay_right_in_houses_of_hundreds_of_objects():
         points = backproject(depth, view.intrinsics, view.camera_to_world, (rows, cols))
         centre = grid[instance - 1]["position"]
         assert np.abs(np.median(points[:, [0, 2]], axis=0) - (centre["x"], centre["z"])).max() < 0.45
+
+
+def test_a_robot_that_switches_houses_renders_each_as_when_it_was_alone():
+    """pybullet's EGL plugin makes its context current only when it loads: a second EGL world on
+    the thread used to turn the first one's renders into an empty image, then SIGSEGV in
+    getCameraImage a few house changes later. Rendering a house again after others must give
+    the same frame as rendering it first."""
+    houses = [single_room(objects=[obj("0|0", "Fridge_5", 4.5, 0.8463, 1.2, 30)]),
+              single_room(width=5.0, depth=5.0, objects=[obj("0|1", "Toilet_2", 3.6, 0.47, 3.6, 180)]),
+              two_rooms()]
+    simulator = Simulator("robot0", SimulatorConfig(render=RenderConfig(renderer="egl")))
+    try:
+        frames = []
+        for i in (0, 1, 2, 0, 2, 1, 0):
+            simulator.load_house(HouseRef(house_id=f"house{i}", house=houses[i]))
+            _require(simulator, "egl")
+            frames.append((i, simulator.render(1.5, 2.0, 80.0)))
+    finally:
+        simulator.close()
+    first = {}
+    for i, frame in frames:
+        first.setdefault(i, frame)
+        assert np.array_equal(frame.rgb, first[i].rgb) and np.array_equal(frame.instances, first[i].instances)
+        assert np.isfinite(frame.depth_m).any()
+
+
+def test_an_egl_world_refuses_to_render_into_another_worlds_context():
+    from lgr_simulator.house import parse_house
+    from lgr_simulator.world import World
+
+    config = SimulatorConfig(render=RenderConfig(renderer="egl"))
+    first = World(parse_house(single_room(), "a"), config)
+    second = World(parse_house(single_room(width=5.0), "b"), config)
+    try:
+        if first.renderer != "egl":
+            pytest.skip("the egl renderer is not available here")
+        with pytest.raises(RuntimeError, match="EGL context is not current"):
+            first.render(1.5, 2.0, 80.0)
+        assert np.isfinite(second.render(1.5, 2.0, 80.0).depth_m).any()
+    finally:
+        second.close()
+        first.close()

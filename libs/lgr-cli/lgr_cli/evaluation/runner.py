@@ -117,6 +117,11 @@ async def run_task_retrying(backend: Backend, task: EpisodeTask, attempts: int =
         log.warning("episode %s lost a service (%s); running it again from its reset (%d of %d started)",
                     task.episode_id, lost, started, attempts)
         await asyncio.sleep(pause_s)
+        if reset_ok:
+            # The mapper keeps the map of an episode id it knows (a new id starts a new map): a reset
+            # under another id, whose pose it sees first, makes the retry start from an empty map.
+            await backend.reset(ResetCommand(episode_id=f"{task.episode_id}~lost{started}", house=task.house,
+                                             start=task.spec.start, target=task.spec.target_type))
 
 
 async def _run_once(backend: Backend, task: EpisodeTask) -> tuple[EpisodeRecord, str | None, bool]:
