@@ -142,7 +142,7 @@ def test_a_robot_that_switches_houses_renders_each_as_when_it_was_alone():
         assert np.isfinite(frame.depth_m).any()
 
 
-def test_an_egl_world_refuses_to_render_into_another_worlds_context():
+def test_a_new_egl_world_closes_the_threads_previous_one():
     from lgr_simulator.house import parse_house
     from lgr_simulator.world import World
 
@@ -152,6 +152,7 @@ def test_an_egl_world_refuses_to_render_into_another_worlds_context():
     try:
         if first.renderer != "egl":
             pytest.skip("the egl renderer is not available here")
+        assert first.closed  # the second world closed it: one EGL context per thread
         with pytest.raises(RuntimeError, match="EGL context is not current"):
             first.render(1.5, 2.0, 80.0)
         assert np.isfinite(second.render(1.5, 2.0, 80.0).depth_m).any()

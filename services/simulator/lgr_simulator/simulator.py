@@ -279,12 +279,13 @@ class Simulator:
     def _world_for(self, loaded: LoadedHouse) -> World:
         key = loaded.house.digest
         world = self._worlds.get(key)
-        if world is None:
+        if world is None or world.closed:  # closed by another robot's EGL world on this thread
             # pybullet's EGL plugin makes its context current once, when it loads, and unloading
             # one releases the thread's context: two EGL worlds on a thread render into each
             # other's context (wrong images, then SIGSEGV in getCameraImage). So a robot that may
             # render with EGL closes its world before it builds the next; tiny worlds are cached.
             keep = WORLDS_PER_ROBOT - 1 if self.config.render.renderer == "tiny" else 0
+            self._worlds.pop(key, None)
             while len(self._worlds) > keep:
                 _, old = self._worlds.popitem(last=False)
                 old.close()

@@ -89,7 +89,8 @@ _LIBC = ctypes.CDLL(None)
 _EGL_CURRENT = threading.local()
 """`.world`: a weak reference to the World whose EGL context is current on this thread. The
 plugin makes its context current only when it loads, and unloading one releases the thread's
-context, so only the last EGL World a thread loaded, while it stays open, renders right."""
+context, so only the last EGL World a thread loaded, while it stays open, renders right: a new
+EGL World closes the thread's previous one first."""
 
 
 @contextlib.contextmanager
@@ -125,6 +126,7 @@ class World:
 
     def __init__(self, house: House, config: SimulatorConfig) -> None:
         self.house = house
+        self.closed = False
         self.render_config = config.render
         self.intrinsics = intrinsics_of(config.render)
         with stdout_to_stderr():
@@ -148,6 +150,10 @@ class World:
             return "tiny"
         spec = importlib.util.find_spec("eglRenderer")  # the plugin pybullet's wheel ships
         plugin = -1
+        previous = getattr(_EGL_CURRENT, "world", lambda: None)()
+        if previous is not None:  # another robot's world on this thread: it rebuilds when it renders again
+            log.info("closing the EGL world of %s: one EGL world per thread", previous.house.house_id)
+            previous.close()
         if spec is not None and spec.origin:
             with stdout_to_stderr():
                 plugin = self.client.loadPlugin(spec.origin, "_eglRendererPlugin")
@@ -215,8 +221,8 @@ class World:
         up = _to_bullet(*(-transform[:3, 1]))
         view = self.client.computeViewMatrix(eye, [e + f for e, f in zip(eye, forward)], up)
         if self.renderer == "egl" and getattr(_EGL_CURRENT, "world", lambda: None)() is not self:
-            raise RuntimeError("this World's EGL context is not current on this thread (another EGL World was "
-                               "loaded or closed here since): close the others first, one EGL World per thread")
+            raise RuntimeError("this World is closed, or its EGL context is not current on this thread (another "
+                               "EGL World was loaded or closed here since): one EGL World per thread")
         with stdout_to_stderr():
             _, _, rgba, depth_buffer, segmentation = self.client.getCameraImage(
                 render.width, render.height, view, self._projection,
@@ -239,6 +245,9 @@ class World:
         return Frame(rgb, depth, instances, transform)
 
     def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
         if self.renderer == "egl":
             _EGL_CURRENT.world = lambda: None  # unloading an EGL plugin releases the thread's context
         try:
