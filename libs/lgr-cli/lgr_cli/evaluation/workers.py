@@ -184,7 +184,7 @@ def run_parallel(tasks: list[EpisodeTask], jobs: int, robot_prefix: str = "eval"
                         worker.done += 1
                         barren = 0
                         yield record
-                        if recycle_every and worker.done >= recycle_every and (queue or len(workers) > 1):
+                        if recycle_every and worker.done >= recycle_every and queue:
                             worker.stop()
                             workers[i] = spawn()
                             report.workers_recycled += 1
