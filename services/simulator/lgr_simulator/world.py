@@ -23,6 +23,7 @@ import os
 import sys
 import tempfile
 import threading
+import weakref
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -69,6 +70,11 @@ def intrinsics_of(render: RenderConfig) -> Intrinsics:
 _LIBC = ctypes.CDLL(None)
 _FDS = threading.Lock()
 """File descriptors 1 and 2 are the process's: one redirection at a time (robots run on threads)."""
+_EGL_CURRENT = threading.local()
+"""`.world`: a weak reference to the World whose EGL context is current on this thread. The
+plugin makes its context current only when it loads, and unloading one releases the thread's
+context, so only the last EGL World a thread loaded, while it stays open, renders right: a new
+EGL World closes the thread's previous one first."""
 
 
 @contextlib.contextmanager
@@ -114,6 +120,7 @@ class World:
 
     def __init__(self, house: House, config: SimulatorConfig) -> None:
         self.house = house
+        self.closed = False
         self.render_config = config.render
         self.intrinsics = intrinsics_of(config.render)
         with native_output_logged():
@@ -140,12 +147,17 @@ class World:
             return "tiny"
         spec = importlib.util.find_spec("eglRenderer")  # the plugin pybullet's wheel ships
         plugin = -1
+        previous = getattr(_EGL_CURRENT, "world", lambda: None)()
+        if previous is not None:  # another robot's world on this thread: it rebuilds when it renders again
+            log.info("closing the EGL world of %s: one EGL world per thread", previous.house.house_id)
+            previous.close()
         if spec is not None and spec.origin:
             with native_output_logged("EGL plugin"):
                 plugin = self.client.loadPlugin(spec.origin, "_eglRendererPlugin")
         if plugin < 0:
             log.warning("EGL renderer plugin did not load; using the tiny renderer")
             return "tiny"
+        _EGL_CURRENT.world = weakref.ref(self)
         return "egl"
 
     def _build(self, config: SimulatorConfig) -> np.ndarray:
@@ -221,6 +233,9 @@ class World:
         forward = _to_bullet(*transform[:3, 2])
         up = _to_bullet(*(-transform[:3, 1]))
         view = self.client.computeViewMatrix(eye, [e + f for e, f in zip(eye, forward)], up)
+        if self.renderer == "egl" and getattr(_EGL_CURRENT, "world", lambda: None)() is not self:
+            raise RuntimeError("this World is closed, or its EGL context is not current on this thread (another "
+                               "EGL World was loaded or closed here since): one EGL World per thread")
         with native_output_logged("EGL plugin"):
             _, _, rgba, depth_buffer, segmentation = self.client.getCameraImage(
                 render.width, render.height, view, self._projection,
@@ -249,6 +264,11 @@ class World:
         return Frame(rgb, depth, instances, transform)
 
     def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        if self.renderer == "egl":
+            _EGL_CURRENT.world = lambda: None  # unloading an EGL plugin releases the thread's context
         try:
             with native_output_logged("EGL plugin"):
                 self.client.disconnect()
