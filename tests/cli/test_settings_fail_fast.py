@@ -62,7 +62,7 @@ def test_eval_checks_every_in_process_service(tmp_path):
     (["perception"], "LGR_PERCEPTION_NOISE", "sloppy", "default, perfect"),
     (["navigator"], "LGR_NAVIGATOR_FUSED_WEIGHT", "linear", "'exp' or 'inverse'"),
     (["simulator"], "LGR_SIM_RENDERER", "vulkan", "'auto', 'egl' or 'tiny'"),
-    (["ranker", "worker"], "LGR_RANKER_BACKEND", "gpt", "'embedding', 'openai' or 'gemini'"),
+    (["ranker", "worker"], "LGR_RANKER_BACKEND", "gpt", "'embedding', 'openai', 'gemini' or 'llm'"),
     (["status", "--wait", "30"], "LGR_ZENOH_MODE", "router", "'peer' or 'client'"),
     (["up"], "LGR_PERCEPTION_DETECTOR", "perfect", "semantic"),
     (["mapper"], "LGR_LOG_LEVEL", "loud", "DEBUG, ERROR, INFO, WARNING"),

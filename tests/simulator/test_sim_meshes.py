@@ -218,13 +218,16 @@ def test_walls_and_floors_follow_the_house_materials():
 
 
 def test_sensor_noise_is_off_by_default_seeded_and_grows_with_distance():
+    # One EGL world per thread at a time (the plugin's context belongs to the last one loaded).
     plain = _world()
-    noisy = _world(rgb_noise_std=4.0, depth_noise=0.0016)
     try:
-        a, b = plain.render(7.75, 9.75, 315.0), noisy.render(7.75, 9.75, 315.0)
-        again = noisy.render(7.75, 9.75, 315.0)
+        a = plain.render(7.75, 9.75, 315.0)
     finally:
         plain.close()
+    noisy = _world(rgb_noise_std=4.0, depth_noise=0.0016)
+    try:
+        b, again = noisy.render(7.75, 9.75, 315.0), noisy.render(7.75, 9.75, 315.0)
+    finally:
         noisy.close()
     assert np.array_equal(b.rgb, again.rgb)
     assert 2.0 < np.abs(a.rgb.astype(float) - b.rgb).mean() < 6.0
