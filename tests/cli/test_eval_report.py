@@ -52,9 +52,12 @@ def test_results_json_and_summary_md_are_written(tmp_path) -> None:
     assert set(results) >= {"episodes", "summary"}
     assert all(EPISODE_KEYS <= set(e) for e in results["episodes"]) and len(results["episodes"]) == 16
     markdown = (tmp_path / "summary.md").read_text()
-    assert markdown == summary_markdown(results["summary"], {"command": "lgr eval …", "seed": 0, "mode": "inprocess"})
+    assert markdown == summary_markdown(results["summary"], {"command": "lgr eval …", "seed": 0, "mode": "inprocess"},
+                                        results["paired_vs_random"])
     table = [line for line in markdown.splitlines() if line.startswith("| ")]
-    # Two tables (SPL, success rate): header + one row per policy, columns = houses + all.
-    assert table[0] == "| policy | houseA | houseB | all |" and len(table) == 6
+    # Three tables (SPL, success rate, paired SPL - random): header + one row per policy (but
+    # random in the last), columns = houses + all.
+    assert table[0] == "| policy | houseA | houseB | all |" and len(table) == 8
+    assert results["paired_vs_random"]["all"]["lgr-fused"]["n"] == 8
     assert table[1].startswith("| random | 0.125 [")
     assert "| lgr-fused | 0.500 [0.50, 0.50]" in markdown

@@ -11,7 +11,9 @@ from lgr_navigator.metrics import MEASURES, EpisodeOutcome, measure, spl
 def outcome(success: bool, l_star: float, driven: float, left: float = 0.0, wall: float = 1.5) -> EpisodeOutcome:
     judge = JudgeResult(episode_id="e", success=success, distance_to_success_m=left, path_length_m=driven,
                         shortest_path_m=l_star)
-    return EpisodeOutcome(NavigateResult(episode_id="e", viewpoints=7, ranker_calls=9), judge, wall)
+    # The robot stopped by its own decision (success needs that too: test_eval_protocol.py).
+    navigate = NavigateResult(episode_id="e", viewpoints=7, ranker_calls=9, stop_reason="target_reached")
+    return EpisodeOutcome(navigate, judge, wall)
 
 
 def test_spl_of_hand_made_episodes_equals_the_formula() -> None:

@@ -5,6 +5,10 @@ A measure is reset at the start of an episode and updated with what the episode 
 navigator's `NavigateResult`, the simulator's `JudgeResult` (ground truth: success, geodesic
 distance left, path length driven, l*) and the wall time.
 
+    S        = 1 iff the navigator stopped by its own decision (stop_reason "target_reached")
+               and the simulator judges the final pose within the success distance of an
+               instance (Habitat ObjectNav; a budget, no_frontier, stuck or error ending fails
+               wherever the robot stands)
     SPL      = S * l* / max(l, l*)
     soft SPL = max(0, 1 - d_T / d_0) * l* / max(l, l*)     (d_T: distance to success at the end,
                                                            d_0 = l*: at the start)
@@ -48,6 +52,14 @@ class _Value:
         return self.value
 
 
+TARGET_REACHED = "target_reached"
+
+
+def succeeded(outcome: EpisodeOutcome) -> bool:
+    """DESIGN §7: success needs the robot's own stop and the ground truth's yes."""
+    return outcome.navigate.stop_reason == TARGET_REACHED and outcome.judge.success
+
+
 def spl(success: bool, shortest_path_m: float, path_length_m: float) -> float:
     """The paper's SPL term of one episode: S * l* / max(l, l*)."""
     if not success:
@@ -60,7 +72,7 @@ class Success(_Value):
     name = "success"
 
     def update(self, outcome: EpisodeOutcome) -> None:
-        self.value = 1.0 if outcome.judge.success else 0.0
+        self.value = 1.0 if succeeded(outcome) else 0.0
 
 
 class Spl(_Value):
@@ -68,7 +80,7 @@ class Spl(_Value):
 
     def update(self, outcome: EpisodeOutcome) -> None:
         judge = outcome.judge
-        self.value = spl(judge.success, judge.shortest_path_m, judge.path_length_m)
+        self.value = spl(succeeded(outcome), judge.shortest_path_m, judge.path_length_m)
 
 
 class SoftSpl(_Value):

@@ -180,23 +180,44 @@ class GroundTruth:
 
     def _success_region(self, object_type: str) -> np.ndarray:
         region = np.zeros_like(self.navigable)
-        reach = self.config.success_distance_m
-        rows, cols = np.mgrid[0:self.frame.rows, 0:self.frame.cols]
         for instance in self.instances_of(object_type):
-            poly = instance.footprint
-            r0, c0 = self.frame.to_cell(poly[:, 0].min() - reach, poly[:, 1].min() - reach)
-            r1, c1 = self.frame.to_cell(poly[:, 0].max() + reach, poly[:, 1].max() + reach)
-            r0, c0, r1, c1 = max(r0, 0), max(c0, 0), min(r1 + 1, self.frame.rows), min(c1 + 1, self.frame.cols)
-            if r0 >= r1 or c0 >= c1:
-                continue
-            x, z = self.frame.to_world(rows[r0:r1, c0:c1], cols[r0:r1, c0:c1])
-            points = np.stack([x.ravel(), z.ravel()], axis=1)
-            a, b = planar.polygon_edges(poly)
-            distance = planar.segment_distance(points, a, b).min(axis=1)
-            inside = planar.points_in_polygon(points[:, 0], points[:, 1], poly)
-            near = ((distance <= reach) | inside).reshape(x.shape)
-            region[r0:r1, c0:c1] |= near
+            self._mark_near(region, instance)
         return region & self.navigable
+
+    def _mark_near(self, region: np.ndarray, instance: Instance) -> None:
+        """Set the cells within the success distance of one instance's footprint."""
+        reach = self.config.success_distance_m
+        poly = instance.footprint
+        r0, c0 = self.frame.to_cell(poly[:, 0].min() - reach, poly[:, 1].min() - reach)
+        r1, c1 = self.frame.to_cell(poly[:, 0].max() + reach, poly[:, 1].max() + reach)
+        r0, c0, r1, c1 = max(r0, 0), max(c0, 0), min(r1 + 1, self.frame.rows), min(c1 + 1, self.frame.cols)
+        if r0 >= r1 or c0 >= c1:
+            return
+        rows, cols = np.mgrid[r0:r1, c0:c1]
+        x, z = self.frame.to_world(rows, cols)
+        points = np.stack([x.ravel(), z.ravel()], axis=1)
+        a, b = planar.polygon_edges(poly)
+        distance = planar.segment_distance(points, a, b).min(axis=1)
+        inside = planar.points_in_polygon(points[:, 0], points[:, 1], poly)
+        region[r0:r1, c0:c1] |= ((distance <= reach) | inside).reshape(x.shape)
+
+    def instance_field(self, instance: Instance) -> np.ndarray:
+        """Grid-metric metres from every cell to the success region of one instance (inf:
+        unreachable or blocked); cached per instance (evaluation bounds: the oracle ranker)."""
+        key = f"#instance{instance.id}"
+        with self._lock:
+            cached = self._fields.get(key)
+        if cached is not None:
+            return cached[0]
+        region = np.zeros_like(self.navigable)
+        self._mark_near(region, instance)
+        sources = self._node[region & self.navigable]
+        field = np.full(self.navigable.shape, np.inf)
+        if len(sources):
+            field[self.navigable] = dijkstra(self._graph, directed=False, indices=sources, min_only=True)
+        with self._lock:
+            self._fields[key] = (field, np.empty(0, dtype=np.int64))
+        return field
 
     def distance_field(self, object_type: str) -> np.ndarray:
         """Grid-metric metres from every cell to the type's success region (inf: unreachable or

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
+import os
 import json
 import logging
 import shlex
@@ -28,7 +30,10 @@ from lgr_common.errors import LgrError
 from lgr_common.logs import setup_logging
 from lgr_common.messages import EpisodesQuery, EpisodeSpec, HouseRef
 
+from lgr_cli.evaluation.bounds import RANKERS
 from lgr_cli.evaluation.report import sort_records, summary_markdown, write_results
+from lgr_cli.evaluation.sets import SETS, house_files
+from lgr_cli.evaluation.variants import NOISES, PROFILE_ENV, PROFILES, parse_variant
 from lgr_cli.evaluation.runner import EpisodeRecord, EpisodeTask, run_task
 
 log = logging.getLogger(__name__)
@@ -40,7 +45,19 @@ Episodes = dict[str, tuple[HouseRef, list[EpisodeSpec]]]
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="lgr eval", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--house", action="append", required=True, type=Path, help="ProcTHOR house JSON (repeatable)")
+    parser.add_argument("--house", action="append", default=[], type=Path, help="ProcTHOR house JSON (repeatable)")
+    parser.add_argument("--set", choices=sorted(SETS), dest="house_set",
+                        help="a fixed house set of the protocol (tuning or report; navigator README)")
+    parser.add_argument("--houses-dir", type=Path, default=Path("data/houses"), help="where the set's real houses are")
+    parser.add_argument("--generated-dir", type=Path, default=Path("results/houses"),
+                        help="where the set's generated houses are written (once, from their seeds)")
+    parser.add_argument("--ranker", choices=RANKERS, default="service",
+                        help="the ranker behind every policy that names none (service: the real one; "
+                             "oracle, shuffled: evaluation bounds, in-process only)")
+    parser.add_argument("--perception", choices=NOISES, default=None,
+                        help="perception noise preset of every policy that names none (default: LGR_PERCEPTION_NOISE)")
+    parser.add_argument("--profile", choices=sorted(PROFILES), default="default",
+                        help="core settings of the run: default, or the paper's choices (navigator README)")
     parser.add_argument("--episodes", type=int, default=10, help="episodes per house (default 10)")
     parser.add_argument("--policies", default=POLICIES, help=f"comma-separated (default {POLICIES})")
     parser.add_argument("--seed", type=int, default=0, help="episode sampling and policy seed")
@@ -56,12 +73,35 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     from lgr_navigator.policies import POLICIES as KNOWN
 
-    args.policy_list = [p.strip() for p in args.policies.split(",") if p.strip()]
-    unknown = [p for p in args.policy_list if p not in KNOWN]
-    if unknown or not args.policy_list:
-        parser.error(f"unknown policies {unknown}; choose from {sorted(KNOWN)}")
+    args.policy_list = []
+    for spec in (p.strip() for p in args.policies.split(",")):
+        if not spec:
+            continue
+        try:
+            variant = parse_variant(spec, set(KNOWN))
+        except ValueError as exc:
+            parser.error(str(exc))
+        if "@" not in spec and args.ranker != "service":
+            variant = dataclasses.replace(variant, ranker=args.ranker)
+        if "+" not in spec and args.perception is not None:
+            variant = dataclasses.replace(variant, noise=args.perception)
+        if args.mode == "services" and variant.in_process_only:
+            parser.error(f"{variant.name}: rankers and noise presets per policy need --mode inprocess")
+        if variant.name not in args.policy_list:
+            args.policy_list.append(variant.name)
+    if not args.policy_list:
+        parser.error(f"no policy; choose from {sorted(KNOWN)}")
+    if args.mode == "services" and args.profile != "default":
+        parser.error("--profile needs --mode inprocess (services read their own settings)")
     if args.episodes < 1 or args.jobs < 1:
         parser.error("--episodes and --jobs must be >= 1")
+    if args.house_set:
+        try:
+            args.house = [*house_files(args.house_set, args.generated_dir, args.houses_dir), *args.house]
+        except FileNotFoundError as exc:
+            parser.error(str(exc))
+    if not args.house:
+        parser.error("give --house FILE (repeatable) or --set tuning|report")
     for house in args.house:
         if not house.is_file():
             parser.error(f"no such house file: {house}")
@@ -241,6 +281,7 @@ async def _retry(call, timeout_s: float):
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     setup_logging("eval", args.log_level)
+    os.environ[PROFILE_ENV] = args.profile  # read by every in-process robot, workers included
     command = "lgr eval " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     journal = Journal(args.out / "episodes.jsonl", args.resume)
     progress = Progress(journal, args.policy_list)
@@ -257,11 +298,12 @@ def main(argv: list[str] | None = None) -> int:
     records = progress.records()
     ran, resumed = progress.ran, len(records) - progress.ran
     meta = {"command": command, "mode": args.mode, "seed": args.seed, "jobs": args.jobs,
+            "set": args.house_set, "profile": args.profile,
             "houses": [str(h) for h in args.house], "policies": args.policy_list, "episodes_per_house": args.episodes,
             "wall_s": round(wall_s, 1), "episodes_run": ran, "resumed": resumed,
             "episodes_per_minute": round(ran / wall_s * 60, 2) if wall_s and ran else None}
     results = write_results(args.out, sort_records(records, args.policy_list), meta)
-    print(summary_markdown(results["summary"], meta))
+    print(summary_markdown(results["summary"], meta, results["paired_vs_random"]))
     pictures = sorted((args.out / "pictures").glob("*.png")) if (args.out / "pictures").is_dir() else []
     print(f"results: {args.out / 'results.json'}\nsummary: {args.out / 'summary.md'}")
     if pictures:

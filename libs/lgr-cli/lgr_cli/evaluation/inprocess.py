@@ -11,13 +11,20 @@ episode's map), and the evaluator's `Backend` on top. Every core is configured f
 
 `--jobs J` runs J worker processes, one robot each; an episode's result does not depend on which
 worker ran it (every seed comes from the episode, never from the worker or the order).
+
+A task's variant (`lgr_cli.evaluation.variants`) picks the ranker behind the mapper (the real
+one, or an evaluation bound of `lgr_cli.evaluation.bounds`) and the perception noise; the run's
+profile (`LGR_EVAL_PROFILE`) overrides core settings for every episode.
 """
 
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
+import math
 import multiprocessing
+import os
 from collections.abc import Iterator
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -41,7 +48,11 @@ from lgr_common.messages import (
     ViewsMessage,
 )
 
+from lgr_common.messages.ranking import RankRequest, RankResponse
+
+from lgr_cli.evaluation import bounds
 from lgr_cli.evaluation.runner import EpisodeRecord, EpisodeTask, run_task
+from lgr_cli.evaluation.variants import PROFILE_ENV, PROFILES, Variant, parse_variant
 
 log = logging.getLogger(__name__)
 
@@ -62,12 +73,71 @@ class InProcessRobot:
 
         self.robot_id = robot_id
         self.simulator = Simulator(robot_id, SimulatorSettings().config())
-        self.detector = build_detector(PerceptionSettings().config())
+        self._detectors = {None: build_detector(PerceptionSettings().config())}
+        self._build_detector = lambda noise: build_detector(PerceptionSettings(perception_noise=noise).config())
         self.ranker = Ranker.from_settings(RankerSettings())
-        self.mapper_config = MapperSettings().mapper_config()
-        self.navigator_config = NavigatorSettings().config()
+        profile = PROFILES[os.environ.get(PROFILE_ENV) or "default"]
+        self.mapper_config = dataclasses.replace(MapperSettings().mapper_config(), **profile.get("mapper", {}))
+        self.navigator_config = dataclasses.replace(NavigatorSettings().config(), **profile.get("navigator", {}))
         self.core = None  # the MapperCore of the current episode
         self._views: ViewsMessage | None = None
+        self._task: EpisodeTask | None = None
+        self._variant = Variant("random")
+
+    @property
+    def detector(self):
+        """The detector of the current variant's noise (built once per noise)."""
+        noise = self._variant.noise
+        if noise not in self._detectors:
+            self._detectors[noise] = self._build_detector(noise)
+        return self._detectors[noise]
+
+    def select(self, task: EpisodeTask) -> None:
+        """The next episode's variant (called before its reset)."""
+        self._task = task
+        self._variant = parse_variant(task.policy)
+
+    async def rank(self, request: RankRequest) -> RankResponse:
+        """The mapper's ranker for the current variant."""
+        ranker = self._variant.ranker
+        if ranker == "service":
+            return await self.ranker.rank(request)
+        task, views = self._task, self._views
+        assert task is not None and views is not None
+        if ranker == "shuffled":
+            order = bounds.shuffled_order(request, task.seed, task.episode_id, views.viewpoint)
+        else:
+            order = self._oracle_order(request, task, (views.pose.x, views.pose.z))
+        return bounds.respond(request, order, ranker)
+
+    def _oracle_order(self, request: RankRequest, task: EpisodeTask, xz: tuple[float, float]) -> list[int]:
+        truth = self.simulator.ground_truth
+        frame = truth.frame
+
+        def lookup(field) -> callable:
+            def distance(x: float, z: float) -> float:
+                row, col = (int(v) for v in frame.to_cell(x, z))
+                best = math.inf  # the nearest navigable cell around the point (a pose between cells)
+                for r in range(row - 2, row + 3):
+                    for c in range(col - 2, col + 3):
+                        if frame.contains(r, c):
+                            best = min(best, float(field[r, c]) + math.dist((x, z), frame.to_world(r, c)))
+                return best
+            return distance
+
+        targets = [bounds.Target((i.position[0], i.position[2]), lookup(truth.instance_field(i)))
+                   for i in truth.instances_of(task.spec.target_type)]
+        to_target = lookup(truth.distance_field(task.spec.target_type))
+        frontiers = {f"{bounds.FRONTIER_PREFIX}{f.id}": f for f in self.core.frontiers} if self.core else {}
+        occupancy = self.core.occupancy.frame if self.core else None
+
+        def frontier_distance(candidate_id: str) -> float:
+            frontier = frontiers.get(candidate_id)
+            if frontier is None or occupancy is None:
+                return math.inf
+            return to_target(*occupancy.to_world(*frontier.representative))
+
+        return bounds.oracle_order(request, xz, targets, self.mapper_config.sector_deg, frontier_distance)
 
     # -- SimulatorPort --------------------------------------------------------------------------
     async def capture(self, command: CaptureCommand) -> CaptureResult:
@@ -91,7 +161,7 @@ class InProcessRobot:
         if self.core is None or self.core.episode_id != episode_id:
             raise EpisodeError(f"no map for episode {episode_id!r}: the target feedback starts it")
         detections = self.detector.detect(views)
-        return await process_viewpoint(self.core, views, detections, self.ranker.rank)
+        return await process_viewpoint(self.core, views, detections, self.rank)
 
     async def feedback(self, feedback: FrontierFeedback) -> MapState:
         from lgr_mapper.core import MapperCore

@@ -1,6 +1,8 @@
 """`results.json` and `summary.md` (DESIGN §7): per-episode records, per house and policy SPL and
 success rate, with 95% bootstrap confidence intervals, in the paper's Table A shape (one row per
-policy, one column per house, plus all houses together)."""
+policy, one column per house, plus all houses together), and each policy's paired SPL difference
+against the baseline `random` over the episodes both ran, with a 95% paired bootstrap interval
+(episodes resampled with replacement, the same resample for both policies)."""
 
 from __future__ import annotations
 
@@ -29,6 +31,41 @@ def bootstrap_ci(values: Sequence[float], level: float = 0.95, samples: int = BO
     tail = (1.0 - level) / 2 * 100
     low, high = np.percentile(means, [tail, 100 - tail])
     return float(low), float(high)
+
+
+BASELINE = "random"
+
+
+def paired_difference(pairs: Sequence[tuple[float, float]], level: float = 0.95, samples: int = BOOTSTRAP_SAMPLES,
+                      seed: int = BOOTSTRAP_SEED) -> dict:
+    """Mean of a - b over paired episodes, its 95 % paired bootstrap interval, and the relative
+    gain mean(a) / mean(b) - 1 (None when mean(b) is 0)."""
+    if not pairs:
+        return {"diff": float("nan"), "ci95": [float("nan"), float("nan")], "n": 0, "relative": None}
+    a = np.array([p[0] for p in pairs], dtype=np.float64)
+    b = np.array([p[1] for p in pairs], dtype=np.float64)
+    low, high = bootstrap_ci(a - b, level, samples, seed)
+    base = float(b.mean())
+    return {"diff": float((a - b).mean()), "ci95": [low, high], "n": len(pairs),
+            "relative": float(a.mean() / base - 1.0) if base > 0 else None}
+
+
+def paired(records: list[EpisodeRecord], baseline: str = BASELINE, key: str = "spl") -> dict[str, dict[str, dict]]:
+    """{house: {policy: paired difference against the baseline}} plus "all" (no baseline: {})."""
+    by = {(r.house, r.episode, r.policy): getattr(r, key) for r in records}
+    houses = sorted({r.house for r in records})
+    policies = [p for p in dict.fromkeys(r.policy for r in records) if p != baseline]
+    out: dict[str, dict[str, dict]] = {}
+    if not any(r.policy == baseline for r in records):
+        return out
+    for house in [*houses, ALL] if len(houses) > 1 else houses:
+        out[house] = {}
+        for policy in policies:
+            pairs = [(float(v), float(by[(h, e, baseline)])) for (h, e, p), v in by.items()
+                     if p == policy and (house == ALL or h == house) and (h, e, baseline) in by]
+            if pairs:
+                out[house][policy] = paired_difference(pairs)
+    return out
 
 
 def _cell(records: list[EpisodeRecord]) -> dict:
@@ -66,10 +103,12 @@ def sort_records(records: list[EpisodeRecord], policies: list[str]) -> list[Epis
 
 def write_results(out: Path, records: list[EpisodeRecord], meta: dict) -> dict:
     summary = summarise(records)
-    results = {"episodes": [r.to_json() for r in records], "summary": summary, "meta": meta}
+    versus = paired(records)
+    results = {"episodes": [r.to_json() for r in records], "summary": summary, "paired_vs_random": versus,
+               "meta": meta}
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
-    (out / "summary.md").write_text(summary_markdown(summary, meta))
+    (out / "summary.md").write_text(summary_markdown(summary, meta, versus))
     return results
 
 
@@ -80,7 +119,16 @@ def _fmt(cell: dict | None, key: str) -> str:
     return f"{cell[key]:.3f} [{low:.2f}, {high:.2f}]"
 
 
-def summary_markdown(summary: dict[str, dict[str, dict]], meta: dict) -> str:
+def _fmt_diff(cell: dict | None) -> str:
+    if cell is None:
+        return "–"
+    low, high = cell["ci95"]
+    relative = f" ({cell['relative']:+.0%})" if cell.get("relative") is not None else ""
+    return f"{cell['diff']:+.3f} [{low:+.3f}, {high:+.3f}]{relative}"
+
+
+def summary_markdown(summary: dict[str, dict[str, dict]], meta: dict,
+                     versus: dict[str, dict[str, dict]] | None = None) -> str:
     houses = list(summary)
     policies = list(dict.fromkeys(p for cells in summary.values() for p in cells))
     lines = [f"# ObjectNav results: {meta.get('command', '')}".rstrip(), ""]
@@ -92,5 +140,12 @@ def summary_markdown(summary: dict[str, dict[str, dict]], meta: dict) -> str:
                   "|---|" + "---|" * len(houses)]
         for policy in policies:
             lines.append(f"| {policy} | " + " | ".join(_fmt(summary[h].get(policy), key) for h in houses) + " |")
+        lines.append("")
+    if versus:
+        lines += [f"## SPL − {BASELINE}, paired", "",
+                  "Mean difference over the episodes both ran [95% paired bootstrap CI] (relative SPL gain).", "",
+                  "| policy | " + " | ".join(houses) + " |", "|---|" + "---|" * len(houses)]
+        for policy in [p for p in policies if p != BASELINE]:
+            lines.append(f"| {policy} | " + " | ".join(_fmt_diff(versus.get(h, {}).get(policy)) for h in houses) + " |")
         lines.append("")
     return "\n".join(lines)

@@ -26,6 +26,8 @@ from lgr_common.messages import (
 )
 from lgr_navigator.metrics import EpisodeOutcome, measure
 
+from lgr_cli.evaluation.variants import parse_variant
+
 log = logging.getLogger(__name__)
 
 
@@ -92,6 +94,12 @@ class EpisodeRecord:
 
 async def run_task(backend: Backend, task: EpisodeTask) -> EpisodeRecord:
     spec, episode_id = task.spec, task.episode_id
+    variant = parse_variant(task.policy)  # POLICY[@RANKER][+NOISE]: the navigator sees POLICY
+    select = getattr(backend, "select", None)
+    if select is not None:
+        select(task)
+    elif variant.in_process_only:
+        raise ValueError(f"{task.policy}: rankers and noise presets per policy run in process only")
     started = time.perf_counter()
     reset = await backend.reset(ResetCommand(episode_id=episode_id, house=task.house, start=spec.start,
                                              target=spec.target_type))
@@ -99,7 +107,7 @@ async def run_task(backend: Backend, task: EpisodeTask) -> EpisodeRecord:
         navigate = NavigateResult(episode_id=episode_id, policy=task.policy, error=reset.error)
     else:
         navigate = await backend.navigate(NavigateCommand(
-            episode_id=episode_id, target=spec.target, policy=task.policy, seed=task.seed,
+            episode_id=episode_id, target=spec.target, policy=variant.policy, seed=task.seed,
             max_viewpoints=task.max_viewpoints, max_distance_m=task.max_distance_m))
     judge = await backend.judge(JudgeQuery(episode_id=episode_id))
     wall_s = time.perf_counter() - started
@@ -111,7 +119,7 @@ async def run_task(backend: Backend, task: EpisodeTask) -> EpisodeRecord:
     if error:
         log.warning("episode %s: %s", episode_id, error)
     if task.picture is not None:
-        await _picture(backend, task, navigate, judge.success)
+        await _picture(backend, task, navigate, bool(values["success"]))
     return EpisodeRecord(
         house=spec.house_id, episode=spec.episode_id, policy=task.policy, target=spec.target,
         success=bool(values["success"]), spl=values["spl"], path_length_m=values["path_length_m"],

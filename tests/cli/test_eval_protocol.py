@@ -1,0 +1,177 @@
+"""The evaluation protocol of issue 13: fixed house sets, Habitat's success rule, paired
+differences against random, and the evaluation-only rankers (fast: no episode is run)."""
+
+from __future__ import annotations
+
+import ast
+import math
+from pathlib import Path
+
+import pytest
+
+from lgr_common.messages import JudgeResult, NavigateResult
+from lgr_common.messages.ranking import RankCandidate, RankRequest
+from lgr_navigator.metrics import EpisodeOutcome, measure
+
+from lgr_cli.evaluation import bounds
+from lgr_cli.evaluation.episodes import parse_args
+from lgr_cli.evaluation.report import paired, paired_difference, summary_markdown, summarise
+from lgr_cli.evaluation.runner import EpisodeRecord
+from lgr_cli.evaluation.sets import HOUSES_DIR, SETS, generated_id, house_files, overlap
+from lgr_cli.evaluation.variants import Variant, parse_variant
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+# -- house sets ---------------------------------------------------------------------------------
+def test_sets_are_disjoint_and_big_enough():
+    assert overlap() == set()
+    tuning, report = SETS["tuning"], SETS["report"]
+    assert len(tuning.real) <= 4
+    assert len(report.real) >= 6 and len(report.real) + len(report.generated) >= 8
+    assert not set(tuning.generated) & set(report.generated)
+
+
+def test_every_real_house_is_in_exactly_one_set():
+    on_disk = {p.stem for p in HOUSES_DIR.glob("*.json")}
+    listed = [h for s in SETS.values() for h in s.real]
+    assert sorted(listed) == sorted(on_disk)
+
+
+def test_set_resolves_real_files_and_reuses_the_generated_cache(tmp_path):
+    seed = SETS["report"].generated[0]
+    cached = tmp_path / f"{generated_id(seed)}.json"
+    cached.write_text("{}")  # present: never regenerated
+    files = house_files("report", tmp_path)
+    assert [f.stem for f in files[:len(SETS["report"].real)]] == list(SETS["report"].real)
+    assert cached in files and cached.read_text() == "{}"
+
+
+def test_eval_cli_selects_a_set(tmp_path):
+    for seed in SETS["tuning"].generated:
+        (tmp_path / f"{generated_id(seed)}.json").write_text("{}")
+    args = parse_args(["--set", "tuning", "--generated-dir", str(tmp_path), "--houses-dir", str(HOUSES_DIR),
+                       "--out", str(tmp_path / "out"), "--policies", "random,lgr-fused@oracle,lgr+perfect",
+                       "--ranker", "shuffled"])
+    assert [h.stem for h in args.house] == [*SETS["tuning"].real, *(generated_id(s) for s in SETS["tuning"].generated)]
+    assert args.policy_list == ["random@shuffled", "lgr-fused@oracle", "lgr@shuffled+perfect"]
+
+
+def test_eval_cli_rejects_bounds_in_services_mode(tmp_path):
+    with pytest.raises(SystemExit):
+        parse_args(["--house", str(HOUSES_DIR / "procthor_4room_mq1.json"), "--out", str(tmp_path),
+                    "--mode", "services", "--policies", "lgr@oracle"])
+
+
+# -- variants -----------------------------------------------------------------------------------
+def test_variant_grammar():
+    assert parse_variant("lgr-fused") == Variant("lgr-fused")
+    assert parse_variant("lgr@oracle+perfect") == Variant("lgr", "oracle", "perfect")
+    assert parse_variant("random+default").name == "random+default"
+    for bad in ("lgr@", "lgr+", "lgr@telepathy", "lgr+blurry", "@oracle"):
+        with pytest.raises(ValueError):
+            parse_variant(bad)
+    with pytest.raises(ValueError, match="unknown policy"):
+        parse_variant("teleport", {"lgr", "random"})
+
+
+# -- success rule -------------------------------------------------------------------------------
+def _outcome(stop: str, near: bool) -> EpisodeOutcome:
+    navigate = NavigateResult(episode_id="e", policy="random", stop_reason=stop, viewpoints=3)
+    judge = JudgeResult(episode_id="e", success=near, distance_to_success_m=0.0 if near else 2.0,
+                        path_length_m=8.0, shortest_path_m=4.0)
+    return EpisodeOutcome(navigate, judge, 1.0)
+
+
+@pytest.mark.parametrize("stop", ["budget_viewpoints", "budget_distance", "no_frontier", "stuck", "error"])
+def test_an_episode_that_does_not_stop_by_itself_fails_even_at_the_target(stop):
+    values = measure(_outcome(stop, near=True))
+    assert values["success"] == 0.0 and values["spl"] == 0.0
+
+
+def test_success_needs_the_stop_and_the_ground_truth():
+    assert measure(_outcome("target_reached", near=True))["spl"] == pytest.approx(0.5)
+    assert measure(_outcome("target_reached", near=False))["success"] == 0.0
+
+
+# -- paired differences -------------------------------------------------------------------------
+def _record(house: str, episode: str, policy: str, spl: float) -> EpisodeRecord:
+    return EpisodeRecord(house=house, episode=episode, policy=policy, target="toilet", success=spl > 0, spl=spl,
+                         path_length_m=1.0, shortest_path_m=1.0, viewpoints=1, ranker_calls=0, wall_s=0.0,
+                         soft_spl=spl, distance_to_success_m=0.0, stop_reason="target_reached", target_seen=True,
+                         bumps=0)
+
+
+def test_paired_difference_is_the_mean_difference_with_a_paired_interval():
+    pairs = [(0.6, 0.5), (0.7, 0.5), (0.5, 0.5), (0.9, 0.4)]
+    out = paired_difference(pairs)
+    assert out["diff"] == pytest.approx(0.2) and out["n"] == 4
+    assert out["ci95"][0] <= 0.2 <= out["ci95"][1] and out["ci95"][0] >= 0.0  # every difference >= 0
+    assert out["relative"] == pytest.approx(2.7 / 1.9 - 1)
+    same = paired_difference([(0.3, 0.3)] * 5)
+    assert same["diff"] == 0.0 and same["ci95"] == [0.0, 0.0]
+
+
+def test_pairing_is_by_episode_per_house_and_overall():
+    records = [_record("a", "a-e0", "random", 0.2), _record("a", "a-e0", "lgr", 0.6),
+               _record("a", "a-e1", "random", 0.4), _record("a", "a-e1", "lgr", 0.4),
+               _record("b", "b-e0", "random", 0.0), _record("b", "b-e0", "lgr", 0.3),
+               _record("b", "b-e1", "lgr", 0.9)]  # no random for b-e1: not paired
+    versus = paired(records)
+    assert versus["a"]["lgr"]["diff"] == pytest.approx(0.2)
+    assert versus["b"]["lgr"]["n"] == 1 and versus["b"]["lgr"]["diff"] == pytest.approx(0.3)
+    assert versus["all"]["lgr"]["n"] == 3 and versus["all"]["lgr"]["diff"] == pytest.approx(0.7 / 3)
+    text = summary_markdown(summarise(records), {"command": "x"}, versus)
+    assert "SPL − random, paired" in text and "+0.200" in text
+
+
+# -- evaluation-only rankers --------------------------------------------------------------------
+def _views_request() -> RankRequest:
+    return RankRequest(target="toilet", request_id="r1",
+                       candidates=[RankCandidate(id=f"v{i}", heading_deg=45.0 * i) for i in range(8)])
+
+
+def test_oracle_ranks_the_sector_of_the_nearest_reachable_instance_first():
+    # Robot at the origin; an instance due +x (heading 90) 6 m away by path, one due +z
+    # (heading 0) 3 m away, one due -x (heading 270) unreachable.
+    targets = [bounds.Target((5.0, 0.0), lambda x, z: 6.0), bounds.Target((0.0, 2.0), lambda x, z: 3.0),
+               bounds.Target((-4.0, 0.0), lambda x, z: math.inf)]
+    order = bounds.oracle_order(_views_request(), (0.0, 0.0), targets, 45.0, lambda cid: math.inf)
+    ids = [f"v{i}" for i in order]
+    assert ids[:2] == ["v0", "v2"]
+    # The rest by the angle to the nearest instance's bearing (0): 45 and 315 next, 180 last.
+    assert set(ids[2:4]) == {"v1", "v7"} and ids[-1] == "v4"
+
+
+def test_oracle_ranks_frontier_candidates_by_their_distance_to_the_target():
+    request = RankRequest(target="toilet", candidates=[RankCandidate(id=f"f{i}", heading_deg=0.0) for i in range(3)])
+    distances = {"f0": 7.0, "f1": math.inf, "f2": 2.0}
+    order = bounds.oracle_order(request, (0.0, 0.0), [], 45.0, distances.__getitem__)
+    assert order == [2, 0, 1]
+
+
+def test_shuffled_is_a_seeded_permutation():
+    request = _views_request()
+    one = bounds.shuffled_order(request, 0, "ep-lgr", 3)
+    assert sorted(one) == list(range(8))
+    assert one == bounds.shuffled_order(request, 0, "ep-lgr", 3)
+    assert one != bounds.shuffled_order(request, 0, "ep-lgr", 4) or one != bounds.shuffled_order(request, 1, "ep", 3)
+    response = bounds.respond(request, one, "shuffled")
+    assert response.ranking == [f"v{i}" for i in one] and response.scores[response.ranking[0]] == 1.0
+
+
+def test_no_service_package_can_import_the_evaluation():
+    """The bounds read ground truth: no service may reach lgr_cli (where they live)."""
+    offenders = []
+    for path in (REPO / "services").rglob("*.py"):
+        tree = ast.parse(path.read_text(), str(path))
+        for node in ast.walk(tree):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            offenders += [f"{path.relative_to(REPO)}: {n}" for n in names if n.split(".")[0] == "lgr_cli"]
+        if "lgr_cli" in path.read_text():
+            offenders.append(f"{path.relative_to(REPO)} names lgr_cli")
+    for pyproject in (REPO / "services").glob("*/pyproject.toml"):
+        if "lgr-cli" in pyproject.read_text():
+            offenders.append(f"{pyproject.relative_to(REPO)} depends on lgr-cli")
+    assert not offenders, offenders
