@@ -116,10 +116,16 @@ def house_ref(path: Path, inline: bool) -> HouseRef:
 
 
 def make_tasks(args: argparse.Namespace, episodes: Episodes) -> list[EpisodeTask]:
-    """Episode-major order: every policy of an episode before the next episode."""
+    """Episode-major order: every policy of an episode before the next episode, and episode i
+    of every house before episode i + 1 of any, so a run cut short (then `--resume`d with
+    fewer `--episodes`) is still the same episodes for every policy and balanced over houses."""
     tasks = []
-    for ref, specs in episodes.values():
-        for spec in specs:
+    rounds = max((len(specs) for _, specs in episodes.values()), default=0)
+    for index in range(rounds):
+        for ref, specs in episodes.values():
+            if index >= len(specs):
+                continue
+            spec = specs[index]
             for policy in args.policy_list:
                 picture = None
                 if spec.index < args.pictures:
