@@ -185,3 +185,20 @@ async def test_fusions_combine_view_sectors_and_list_queries_as_documented():
             assert all(1 / 8 - 1e-6 <= s <= 1 + 1e-6 for s in scores[fusion].values())
             assert core.state().score_map.to_numpy().max() <= 1 + 1e-6
     assert max(scores["sum"].values()) > 1.0  # the plain sum outgrows a single ranking's scale
+
+
+def test_a_view_can_be_described_by_its_near_objects_only():
+    views, detections = _viewpoint(0, 3.0, 2.0)
+    ranged = detections.model_copy(update={"views": [v.model_copy(update={"detections": [
+        d.model_copy(update={"range_m": 5.5 if d.label == "toilet" else 1.5}) for d in v.detections]})
+        for v in detections.views]})
+    near = MapperCore(MapperConfig(list_query_max_frontiers=0, view_objects_range_m=3.0), "robot0", "e1",
+                      target="toilet")
+    (request,) = near.integrate(views, ranged)
+    assert request.candidates[0].objects == ["sink"] and request.candidates[3].objects == ["bed"]
+    every = MapperCore(MapperConfig(list_query_max_frontiers=0), "robot0", "e1", target="toilet")
+    (request,) = every.integrate(views, ranged)
+    assert request.candidates[0].objects == ["toilet", "sink"]
+    # Still remembered: the object memory takes every detection, whatever the prompt carries.
+    near_state = near.state()
+    assert sorted(o.label for o in near_state.objects) == ["bed", "sink", "toilet"]

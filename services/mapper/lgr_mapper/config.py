@@ -58,6 +58,9 @@ class MapperConfig:
     list_objects_radius_m: float = 4.0
     """A frontier is described to the ranker by the `list_objects_k` nearest remembered objects
     within this distance of its representative cell."""
+    view_objects_range_m: float | None = None
+    """A view is described to the ranker by the objects detected in it at most this far away
+    (None: all of them, the paper's view-to-prompt)."""
     # -- score map (the paper's query-based occupancy map) ----------------------------------------
     rrf_k: float = 0.0
     """Reciprocal rank 1 / (k + r); 0 reproduces the paper."""

@@ -159,7 +159,10 @@ class MapperCore:
         labels: list[str] = []
         for view in detections.views:
             if view.index == index:
+                reach = self.config.view_objects_range_m
                 for detection in view.detections:
+                    if reach is not None and detection.range_m is not None and detection.range_m > reach:
+                        continue
                     if detection.score >= self.config.min_detection_score and detection.label not in labels:
                         labels.append(detection.label)
         return labels

@@ -52,6 +52,7 @@ class MapperSettings(LgrSettings):
     mapper_list_query_max_frontiers: int = _D.list_query_max_frontiers
     mapper_list_objects_k: int = _D.list_objects_k
     mapper_list_objects_radius_m: float = _D.list_objects_radius_m
+    mapper_view_objects_range_m: float | None = _D.view_objects_range_m
     mapper_rrf_k: float = _D.rrf_k
     mapper_sector_deg: float = _D.sector_deg
     mapper_score_range_m: float = _D.score_range_m
@@ -70,7 +71,7 @@ class MapperSettings(LgrSettings):
             return [part.strip() for part in value.split(",") if part.strip()]
         return value
 
-    @field_validator("ranker_auth_token", "mapper_prompt_style", mode="before")
+    @field_validator("ranker_auth_token", "mapper_prompt_style", "mapper_view_objects_range_m", mode="before")
     @classmethod
     def _empty_is_none(cls, value: object) -> object:
         return None if value == "" else value
