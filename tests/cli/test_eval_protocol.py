@@ -175,3 +175,18 @@ def test_no_service_package_can_import_the_evaluation():
         if "lgr-cli" in pyproject.read_text():
             offenders.append(f"{pyproject.relative_to(REPO)} depends on lgr-cli")
     assert not offenders, offenders
+
+
+def test_the_paper_profile_names_real_settings_of_the_cores():
+    import dataclasses
+
+    from lgr_mapper.config import MapperConfig
+    from lgr_navigator.config import NavigatorConfig
+
+    from lgr_cli.evaluation.variants import PROFILES
+
+    paper = PROFILES["paper"]
+    mapper = dataclasses.replace(MapperConfig(), **paper["mapper"])
+    navigator = dataclasses.replace(NavigatorConfig(), **paper["navigator"])
+    assert mapper.score_fusion == "sum" and navigator.max_segment_m is None and navigator.fused_score_floor == 0.0
+    assert PROFILES["default"] == {}

@@ -3,6 +3,14 @@
     lgr eval --house data/houses/procthor_4room_mq1.json --episodes 50 \\
              --policies random,nearest,lgr,lgr-fused --seed 0 --out results/run1 [--mode inprocess] [--jobs 2]
 
+    lgr eval --set report --episodes 50 --policies random,lgr-fused,lgr-fused@oracle,lgr-fused@shuffled+perfect \\
+             --seed 0 --out results/report --jobs 2 --resume
+
+`--set tuning|report` picks the protocol's fixed house sets (`sets.py`); a policy may name the
+ranker behind it and the perception noise (`POLICY[@RANKER][+NOISE]`, `variants.py`; the
+evaluation-only rankers are in `bounds.py`); `--profile paper` runs the paper's choices.
+Success is Habitat's: the robot's own stop within 1.0 m of an instance (DESIGN §7).
+
 Episodes come from the simulator's sampler (seeded, geodesic start-target distance >= 3 m), the
 same set for every policy. Each is: reset the simulator, let the navigator drive, judge with the
 simulator's ground truth. `--mode inprocess` wires the five cores in this process (J worker
