@@ -52,8 +52,11 @@ class MapperConfig:
     suppress_radius_m: float = 1.0
     """Reached or unreachable frontiers are remembered by location: a new frontier whose centroid
     lies this close to one of them does not enter the list."""
-    list_query_max_frontiers: int = 5
-    """When the list holds 2..this many frontiers, all are ranked in one list query (0 = never)."""
+    list_query_max_frontiers: int = 0
+    """When the list holds 2..this many frontiers, all are ranked in one list query (0 = never).
+    The paper's frontier-list query (5 here before issue 13) is off by default: with the
+    embedding ranker its rankings are at chance and only add noise to the fused scores (tuning
+    set, lgr-fused, 40 paired episodes: +0.048 [−0.008, +0.109] SPL without them)."""
     list_objects_k: int = 8
     list_objects_radius_m: float = 4.0
     """A frontier is described to the ranker by the `list_objects_k` nearest remembered objects

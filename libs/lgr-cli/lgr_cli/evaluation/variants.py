@@ -65,7 +65,8 @@ PROFILES: dict[str, dict[str, dict[str, object]]] = {
     "default": {},
     "paper": {
         # The paper adds the reciprocal-rank vectors of every observation (its RRF section).
-        "mapper": {"score_fusion": "sum", "rrf_k": 0.0},
+        # ... and ranks the whole frontier list in one query when it is short.
+        "mapper": {"score_fusion": "sum", "rrf_k": 0.0, "list_query_max_frontiers": 5},
         # It drives to the chosen frontier, then looks again; no hysteresis, no lookouts; its
         # score vector is S_i = w_i / r_i (no floor), w decreasing in the distance (the paper
         # leaves the form open: we take 1 / (1 + d / 6 m)).
