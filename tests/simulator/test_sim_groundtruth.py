@@ -76,6 +76,15 @@ def test_success_region_and_distance_to_it():
     assert math.isinf(truth(two_rooms(door=False)).distance_to_success(1.0, 2.0, "Toilet"))
 
 
+def test_an_instance_field_is_the_type_field_when_the_type_has_one_instance():
+    gt = truth(two_rooms(door=True))
+    (toilet,) = gt.instances_of("Toilet")
+    one, every = gt.instance_field(toilet), gt.distance_field("Toilet")
+    assert np.array_equal(np.isfinite(one), np.isfinite(every))
+    assert np.allclose(one[np.isfinite(one)], every[np.isfinite(every)])
+    assert gt.instance_field(toilet) is one  # cached
+
+
 @pytest.mark.parametrize("path", [BIG_HOUSE, SMALL_HOUSE])
 def test_example_houses_have_every_room_reachable(path):
     gt = truth(read_house_json(path))
