@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import ast
 import math
+import zlib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from lgr_common.messages import JudgeResult, NavigateResult
@@ -190,3 +192,35 @@ def test_the_paper_profile_names_real_settings_of_the_cores():
     navigator = dataclasses.replace(NavigatorConfig(), **paper["navigator"])
     assert mapper.score_fusion == "sum" and navigator.max_segment_m is None and navigator.fused_score_floor == 0.0
     assert PROFILES["default"] == {}
+
+
+def test_view_room_is_the_room_holding_most_depth_hits():
+    from lgr_simulator import planar
+
+    square = lambda x0, x1: np.array([[x0, 0.0], [x1, 0.0], [x1, 4.0], [x0, 4.0]])
+    rooms = [("Kitchen", square(0.0, 4.0)), ("Bathroom", square(4.0, 6.0)), ("Garage", square(6.0, 9.0))]
+    # Hits on the wall x = 4 (pulled back into the kitchen) and two deep in the bathroom.
+    hits = np.array([[4.0, 1.0], [4.0, 2.0], [4.0, 3.0], [5.0, 2.0], [5.5, 2.0]])
+    assert bounds.view_room(hits, (1.0, 2.0), rooms, planar.points_in_polygon) == "kitchen"
+    assert bounds.view_room(hits[3:], (1.0, 2.0), rooms, planar.points_in_polygon) == "bathroom"
+    assert bounds.view_room(np.array([[7.0, 2.0]]), (1.0, 2.0), rooms, planar.points_in_polygon) is None
+    assert bounds.view_room(np.zeros((0, 2)), (1.0, 2.0), rooms, planar.points_in_polygon) is None
+
+
+def test_room_oracle_replaces_only_the_backends_room_classification():
+    from lgr_ranker.backends.embedding import EmbeddingBackend, RoomTexts
+    from lgr_ranker.query import normalise
+
+    def encode(text: str) -> np.ndarray:  # a fixed random vector per text: no model needed
+        return np.random.default_rng(zlib.crc32(text.encode())).normal(size=16)
+
+    request = RankRequest(target="toilet", candidates=[
+        RankCandidate(id="v0", objects=["sofa"], heading_deg=0.0), RankCandidate(id="v1", heading_deg=45.0),
+        RankCandidate(id="v2", objects=["bed"], heading_deg=90.0)])
+    query = normalise(request, "paper")
+    real = EmbeddingBackend(lambda: encode, RoomTexts.load())
+    oracle = bounds.room_oracle_backend(EmbeddingBackend)(lambda: encode, RoomTexts.load())
+    assert oracle.rank_sync(query) == real.rank_sync(query)  # nothing given: the real ranker
+    oracle.given = {"v0": "bathroom", "v1": "kitchen"}
+    told = oracle.rank_sync(query)
+    assert told.rooms[:2] == ("bathroom", "kitchen") and told.rooms[2] == real.rank_sync(query).rooms[2]

@@ -8,6 +8,8 @@ ranker does (`process_viewpoint`'s `rank`), so `lgr` and `lgr-fused` run unchang
   instance. A frontier-list candidate (`f{id}`) is worth the geodesic distance from the
   frontier's representative cell to the target's success region.
 - `shuffled`: a seeded random permutation per request (no knowledge at all).
+- `room-oracle`: the real embedding ranker, told the true room type each view looks into (the
+  room holding most of the view's depth hits) in place of its own classification.
 
 They read the simulator's ground truth, so they live here and nowhere a service can import them
 (`tests/cli/test_eval_bounds.py` checks that no service package imports `lgr_cli`).
@@ -24,7 +26,7 @@ import numpy as np
 
 from lgr_common.messages.ranking import RankRequest, RankResponse, ParseInfo, reciprocal_rank
 
-RANKERS = ("service", "oracle", "shuffled")
+RANKERS = ("service", "oracle", "shuffled", "room-oracle")
 """`service`: the real ranker (lgr_ranker, the configured backend)."""
 
 VIEW_PREFIX, FRONTIER_PREFIX = "v", "f"
@@ -86,3 +88,72 @@ def shuffled_order(request: RankRequest, seed: int, episode_id: str, viewpoint: 
     rng = np.random.default_rng([seed, zlib.crc32(episode_id.encode()), viewpoint,
                                  zlib.crc32((request.request_id or "").encode())])
     return [int(i) for i in rng.permutation(len(request.candidates))]
+
+
+# -- room-oracle ---------------------------------------------------------------------------------
+ROOM_CATEGORY = {"Bathroom": "bathroom", "Bedroom": "bedroom", "Kitchen": "kitchen", "LivingRoom": "living room"}
+"""ProcTHOR room types -> the paper's room categories (evaluation only)."""
+
+PULL_BACK_M = 0.15
+"""Depth hits lie on walls and furniture faces; each is moved this far back towards the camera
+before its room is looked up, so a wall hit counts for the room in front of it."""
+
+
+def view_room(hits_xz: np.ndarray, camera_xz: tuple[float, float], rooms: list[tuple[str, np.ndarray]],
+              inside: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]) -> str | None:
+    """The room category holding most of a view's depth hits ((K, 2) world x, z), or None when
+    none falls in a room of a known type. `rooms`: (ProcTHOR type, polygon); `inside`: the
+    points-in-polygon test."""
+    if len(hits_xz) == 0:
+        return None
+    camera = np.asarray(camera_xz, dtype=np.float64)
+    offset = hits_xz - camera
+    length = np.linalg.norm(offset, axis=1, keepdims=True)
+    points = hits_xz - offset / np.maximum(length, 1e-9) * np.minimum(PULL_BACK_M, length)
+    counts: dict[str, int] = {}
+    for room_type, polygon in rooms:
+        category = ROOM_CATEGORY.get(room_type)
+        if category is not None:
+            counts[category] = counts.get(category, 0) + int(inside(points[:, 0], points[:, 1], polygon).sum())
+    best = max(counts.items(), key=lambda kv: kv[1], default=(None, 0))
+    return best[0] if best[1] > 0 else None
+
+
+def room_oracle_backend(base: type):
+    """The real embedding backend (class `base`) with its step 1 (which room a view shows) taken
+    from `given` ({candidate id: room category}) where one is given; step 2 (how the target
+    relates to that room, and to what the view shows) is the backend's own. Evaluation only: it
+    subclasses the backend here rather than adding a hook to the ranker."""
+
+    class RoomOracleBackend(base):
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            self.name = f"room-oracle+{self.name}"
+            self.given: dict[str, str] = {}
+            self._pending = None
+
+        def rank_sync(self, query):
+            index = {name.lower(): i for i, name in enumerate(query.room_categories)}
+            self._pending = iter([index.get((self.given.get(c.id) or "").lower()) for c in query.candidates])
+            try:
+                return super().rank_sync(query)
+            finally:
+                self._pending = None
+
+        # The backend asks room_scores once per candidate, in order, then (for a view with no
+        # object) unknown_room_affinity: both answer with the given room when there is one.
+        def room_scores(self, objects, rooms):
+            scores = super().room_scores(objects, rooms)
+            self._current = next(self._pending, None) if self._pending is not None else None
+            if self._current is None:
+                return scores
+            one_hot = np.zeros_like(scores)
+            one_hot[self._current] = 1.0
+            return one_hot
+
+        def unknown_room_affinity(self, target_room, categories):
+            if getattr(self, "_current", None) is not None:
+                return float(target_room[self._current])
+            return super().unknown_room_affinity(target_room, categories)
+
+    return RoomOracleBackend

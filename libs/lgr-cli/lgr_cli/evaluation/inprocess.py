@@ -83,6 +83,8 @@ class InProcessRobot:
         self._views: ViewsMessage | None = None
         self._task: EpisodeTask | None = None
         self._variant = Variant("random")
+        self._room_ranker = None  # built on the first room-oracle request
+        self._room_lock = asyncio.Lock()
 
     @property
     def detector(self):
@@ -104,11 +106,40 @@ class InProcessRobot:
             return await self.ranker.rank(request)
         task, views = self._task, self._views
         assert task is not None and views is not None
+        if ranker == "room-oracle":
+            return await self._room_oracle_rank(request)
         if ranker == "shuffled":
             order = bounds.shuffled_order(request, task.seed, task.episode_id, views.viewpoint)
         else:
             order = self._oracle_order(request, task, (views.pose.x, views.pose.z))
         return bounds.respond(request, order, ranker)
+
+    async def _room_oracle_rank(self, request: RankRequest) -> RankResponse:
+        """The real ranker, told each view's true room (bounds.room_oracle_backend)."""
+        from lgr_mapper.occupancy import scan_view
+        from lgr_ranker.backends.embedding import EmbeddingBackend
+        from lgr_ranker.core import Ranker
+        from lgr_ranker.settings import RankerConfig, RankerSettings
+        from lgr_simulator import planar
+
+        if self._room_ranker is None:
+            config = RankerConfig.from_settings(RankerSettings())
+            if config.backend != "embedding":
+                raise ValueError(f"room-oracle wraps the embedding backend, not {config.backend!r}")
+            backend = bounds.room_oracle_backend(EmbeddingBackend).from_config(config)
+            self._room_ranker = Ranker(backend, cache=None, prompt_style=config.prompt_style)
+        assert self._views is not None
+        rooms = [(room.room_type, room.polygon) for room in self.simulator.house.rooms]
+        given = {}
+        for view in self._views.views:
+            scan = scan_view(view, self.mapper_config)
+            room = bounds.view_room(scan.obstacles, (float(scan.origin[0]), float(scan.origin[2])), rooms,
+                                    planar.points_in_polygon)
+            if room is not None:
+                given[f"{bounds.VIEW_PREFIX}{view.index}"] = room
+        async with self._room_lock:
+            self._room_ranker.backend.given = given
+            return await self._room_ranker.rank(request)
 
     def _oracle_order(self, request: RankRequest, task: EpisodeTask, xz: tuple[float, float]) -> list[int]:
         truth = self.simulator.ground_truth
