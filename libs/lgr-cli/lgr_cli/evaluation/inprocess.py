@@ -9,13 +9,22 @@
 episode's map), and the evaluator's `Backend` on top. Every core is configured from the same
 `LGR_*` settings classes the services read, so both modes run the same configuration.
 
-`--jobs J` runs J worker processes, one robot each (`lgr_cli.evaluation.workers`).
+`--jobs J` runs J worker processes, one robot each (`lgr_cli.evaluation.workers`); an episode's
+result does not depend on which worker ran it (every seed comes from the episode, never from the
+worker or the order).
+
+A task's variant (`lgr_cli.evaluation.variants`) picks the ranker behind the mapper (the real
+one, or an evaluation bound of `lgr_cli.evaluation.bounds`) and the perception noise; the run's
+profile (`LGR_EVAL_PROFILE`) overrides core settings for every episode.
 """
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import logging
+import math
+import os
 from collections.abc import Callable
 
 from lgr_common import keys
@@ -38,7 +47,11 @@ from lgr_common.messages import (
     ViewsMessage,
 )
 from lgr_common.messages.base import Message
+from lgr_common.messages.ranking import RankRequest, RankResponse
 
+from lgr_cli.evaluation import bounds
+from lgr_cli.evaluation.runner import EpisodeTask
+from lgr_cli.evaluation.variants import PROFILE_ENV, PROFILES, Variant, parse_variant
 
 log = logging.getLogger(__name__)
 Tap = Callable[[str, Message], None]
@@ -67,14 +80,104 @@ class InProcessRobot:
             config = dataclasses.replace(config, render=dataclasses.replace(config.render, renderer=renderer))
         self.renderer_choice = renderer
         self.simulator = Simulator(robot_id, config)
-        self.detector = build_detector(PerceptionSettings.load().config())
+        self._detectors = {None: build_detector(PerceptionSettings.load().config())}
+        self._build_detector = lambda noise: build_detector(PerceptionSettings(perception_noise=noise).config())
         self.ranker = Ranker.from_settings(RankerSettings.load())
-        self.mapper_config = MapperSettings.load().mapper_config()
-        self.navigator_config = NavigatorSettings.load().config()
+        profile = PROFILES[os.environ.get(PROFILE_ENV) or "default"]
+        self.mapper_config = dataclasses.replace(MapperSettings.load().mapper_config(), **profile.get("mapper", {}))
+        self.navigator_config = dataclasses.replace(NavigatorSettings.load().config(), **profile.get("navigator", {}))
         self.core = None  # the MapperCore of the current episode
         self.viewpoint_positions: list[tuple[float, float]] = []
         """Where the current episode's viewpoints were captured (for its picture)."""
         self._views: ViewsMessage | None = None
+        self._task: EpisodeTask | None = None
+        self._variant = Variant("random")
+        self._room_ranker = None  # built on the first room-oracle request
+        self._room_lock = asyncio.Lock()
+
+    @property
+    def detector(self):
+        """The detector of the current variant's noise (built once per noise)."""
+        noise = self._variant.noise
+        if noise not in self._detectors:
+            self._detectors[noise] = self._build_detector(noise)
+        return self._detectors[noise]
+
+    def select(self, task: EpisodeTask) -> None:
+        """The next episode's variant (called before its reset)."""
+        self._task = task
+        self._variant = parse_variant(task.policy)
+
+    async def rank(self, request: RankRequest) -> RankResponse:
+        """The mapper's ranker for the current variant."""
+        ranker = self._variant.ranker
+        if ranker == "service":
+            return await self.ranker.rank(request)
+        task, views = self._task, self._views
+        assert task is not None and views is not None
+        if ranker == "room-oracle":
+            return await self._room_oracle_rank(request)
+        if ranker == "shuffled":
+            order = bounds.shuffled_order(request, task.seed, task.episode_id, views.viewpoint)
+        else:
+            order = self._oracle_order(request, task, (views.pose.x, views.pose.z))
+        return bounds.respond(request, order, ranker)
+
+    async def _room_oracle_rank(self, request: RankRequest) -> RankResponse:
+        """The real ranker, told each view's true room (bounds.room_oracle_backend)."""
+        from lgr_mapper.occupancy import scan_view
+        from lgr_ranker.backends.embedding import EmbeddingBackend
+        from lgr_ranker.core import Ranker
+        from lgr_ranker.settings import RankerConfig, RankerSettings
+        from lgr_simulator import planar
+
+        if self._room_ranker is None:
+            config = RankerConfig.from_settings(RankerSettings())
+            if config.backend != "embedding":
+                raise ValueError(f"room-oracle wraps the embedding backend, not {config.backend!r}")
+            backend = bounds.room_oracle_backend(EmbeddingBackend).from_config(config)
+            self._room_ranker = Ranker(backend, cache=None, prompt_style=config.prompt_style)
+        assert self._views is not None
+        rooms = [(room.room_type, room.polygon) for room in self.simulator.house.rooms]
+        given = {}
+        for view in self._views.views:
+            scan = scan_view(view, self.mapper_config)
+            room = bounds.view_room(scan.obstacles, (float(scan.origin[0]), float(scan.origin[2])), rooms,
+                                    planar.points_in_polygon)
+            if room is not None:
+                given[f"{bounds.VIEW_PREFIX}{view.index}"] = room
+        async with self._room_lock:
+            self._room_ranker.backend.given = given
+            return await self._room_ranker.rank(request)
+
+    def _oracle_order(self, request: RankRequest, task: EpisodeTask, xz: tuple[float, float]) -> list[int]:
+        truth = self.simulator.ground_truth
+        frame = truth.frame
+
+        def lookup(field) -> callable:
+            def distance(x: float, z: float) -> float:
+                row, col = (int(v) for v in frame.to_cell(x, z))
+                best = math.inf  # the nearest navigable cell around the point (a pose between cells)
+                for r in range(row - 2, row + 3):
+                    for c in range(col - 2, col + 3):
+                        if frame.contains(r, c):
+                            best = min(best, float(field[r, c]) + math.dist((x, z), frame.to_world(r, c)))
+                return best
+            return distance
+
+        targets = [bounds.Target((i.position[0], i.position[2]), lookup(truth.instance_field(i)))
+                   for i in truth.instances_of(task.spec.target_type)]
+        to_target = lookup(truth.distance_field(task.spec.target_type))
+        frontiers = {f"{bounds.FRONTIER_PREFIX}{f.id}": f for f in self.core.frontiers} if self.core else {}
+        occupancy = self.core.occupancy.frame if self.core else None
+
+        def frontier_distance(candidate_id: str) -> float:
+            frontier = frontiers.get(candidate_id)
+            if frontier is None or occupancy is None:
+                return math.inf
+            return to_target(*occupancy.to_world(*frontier.representative))
+
+        return bounds.oracle_order(request, xz, targets, self.mapper_config.sector_deg, frontier_distance)
 
     # -- SimulatorPort --------------------------------------------------------------------------
     async def capture(self, command: CaptureCommand) -> CaptureResult:
@@ -106,7 +209,7 @@ class InProcessRobot:
         if self.core is None or self.core.episode_id != episode_id:
             raise EpisodeError(f"no map for episode {episode_id!r}: the target feedback starts it")
         detections = self.detector.detect(views)
-        state = await process_viewpoint(self.core, views, detections, self.ranker.rank)
+        state = await process_viewpoint(self.core, views, detections, self.rank)
         if self.tap is not None:
             if detections is not None:
                 self.tap(keys.detections(self.robot_id), detections)

@@ -28,6 +28,8 @@ from lgr_common.messages import (
 )
 from lgr_navigator.metrics import EpisodeOutcome, measure
 
+from lgr_cli.evaluation.variants import parse_variant
+
 log = logging.getLogger(__name__)
 
 
@@ -128,6 +130,12 @@ async def _run_once(backend: Backend, task: EpisodeTask) -> tuple[EpisodeRecord,
     """The record, what service was lost (a `LOST_SERVICE` error, or None) and whether the reset
     succeeded."""
     spec, episode_id = task.spec, task.episode_id
+    variant = parse_variant(task.policy)  # POLICY[@RANKER][+NOISE]: the navigator sees POLICY
+    select = getattr(backend, "select", None)
+    if select is not None:
+        select(task)
+    elif variant.in_process_only:
+        raise ValueError(f"{task.policy}: rankers and noise presets per policy run in process only")
     started = time.perf_counter()
     reset = await backend.reset(ResetCommand(episode_id=episode_id, house=task.house, start=spec.start,
                                              target=spec.target_type))
@@ -135,7 +143,7 @@ async def _run_once(backend: Backend, task: EpisodeTask) -> tuple[EpisodeRecord,
         navigate = NavigateResult(episode_id=episode_id, policy=task.policy, error=reset.error)
     else:
         navigate = await backend.navigate(NavigateCommand(
-            episode_id=episode_id, target=spec.target, policy=task.policy, seed=task.seed,
+            episode_id=episode_id, target=spec.target, policy=variant.policy, seed=task.seed,
             max_viewpoints=task.max_viewpoints, max_distance_m=task.max_distance_m))
     judge = await backend.judge(JudgeQuery(episode_id=episode_id))
     wall_s = time.perf_counter() - started
@@ -149,7 +157,7 @@ async def _run_once(backend: Backend, task: EpisodeTask) -> tuple[EpisodeRecord,
     if error:
         log.warning("episode %s: %s", episode_id, error)
     if task.picture is not None and lost is None:
-        await _picture(backend, task, navigate, judge.success)
+        await _picture(backend, task, navigate, bool(values["success"]))
     return EpisodeRecord(
         house=spec.house_id, episode=spec.episode_id, policy=task.policy, target=spec.target,
         success=bool(values["success"]), spl=values["spl"], path_length_m=values["path_length_m"],
