@@ -37,15 +37,12 @@ dedicated thread, which also keeps torch off the event loop.
 
 from __future__ import annotations
 
-import asyncio
 import hashlib
 import logging
 import os
-import threading
 import tomllib
 from collections import OrderedDict
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -54,6 +51,7 @@ import numpy as np
 
 from lgr_common.messages.ranking import ParseInfo
 
+from lgr_ranker.backends.local import LocalModelBackend
 from lgr_ranker.query import Query, RankOutcome
 from lgr_ranker.settings import RankerConfig
 
@@ -124,7 +122,7 @@ def load_minilm(device: str = "cpu", threads: int = 1) -> Encode:
     return encode
 
 
-class EmbeddingBackend:
+class EmbeddingBackend(LocalModelBackend[Encode]):
     def __init__(self, load: Callable[[], Encode], texts: RoomTexts, *, model: str = "all-MiniLM-L6-v2",
                  room_weight: float = 0.7, room_temperature: float = 0.1, max_texts: int = 50_000) -> None:
         self.name = f"embedding:{model}"
@@ -133,40 +131,17 @@ class EmbeddingBackend:
         self.texts = texts
         self.room_weight = room_weight
         self.room_temperature = room_temperature
-        self._load = load
-        self._encode: Encode | None = None
-        self._load_lock = threading.Lock()
+        # One thread: torch work never runs on the event loop, and never two encodes at once.
+        super().__init__(load, "ranker-embedding")
         self._vectors: OrderedDict[str, np.ndarray] = OrderedDict()
         self._max_texts = max_texts
-        # One thread: torch work never runs on the event loop, and never two encodes at once.
-        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ranker-embedding")
 
     @classmethod
     def from_config(cls, config: RankerConfig) -> EmbeddingBackend:
         return cls(lambda: load_minilm(config.device, config.torch_threads), RoomTexts.load(config.rooms_file),
                    model=config.model, room_weight=config.room_weight, room_temperature=config.room_temperature)
 
-    @property
-    def ready(self) -> bool:
-        return self._encode is not None
-
-    async def warm_up(self) -> None:
-        await asyncio.get_running_loop().run_in_executor(self._executor, self._ensure_loaded)
-
-    async def rank(self, query: Query) -> RankOutcome:
-        return await asyncio.get_running_loop().run_in_executor(self._executor, self.rank_sync, query)
-
-    async def close(self) -> None:
-        self._executor.shutdown(wait=False, cancel_futures=True)
-
     # The synchronous core (runs on the backend's thread).
-
-    def _ensure_loaded(self) -> Encode:
-        with self._load_lock:
-            if self._encode is None:
-                log.info("loading %s", self.name)
-                self._encode = self._load()
-            return self._encode
 
     def vector(self, text: str) -> np.ndarray:
         """The unit embedding of one text, cached per text."""

@@ -27,14 +27,11 @@ keeps the model off the event loop. `llm_calls` counts forward passes.
 
 from __future__ import annotations
 
-import asyncio
 import hashlib
 import logging
 import os
-import threading
 import tomllib
 from collections import OrderedDict
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -45,6 +42,7 @@ import numpy as np
 from lgr_common.errors import BackendError
 from lgr_common.messages.ranking import ParseInfo
 
+from lgr_ranker.backends.local import LocalModelBackend
 from lgr_ranker.prompts import Prompts, load_prompts
 from lgr_ranker.query import Query, RankOutcome, StepText
 from lgr_ranker.settings import RankerConfig
@@ -148,7 +146,7 @@ def load_gemma(path: Path | None, threads: int) -> RoomScorer:
     return RoomScorer(model)
 
 
-class LlmBackend:
+class LlmBackend(LocalModelBackend[RoomScorer]):
     def __init__(self, load, texts: LlmTexts, prompts: Prompts, *, model: str = "gemma-3-270m-q4_k_m",
                  room_temperature: float = 0.1, max_texts: int = 50_000) -> None:
         self.name = f"llm:{model}"
@@ -157,12 +155,9 @@ class LlmBackend:
         self.texts = texts
         self.prompts = prompts
         self.room_temperature = room_temperature
-        self._load = load
-        self._scorer: RoomScorer | None = None
-        self._load_lock = threading.Lock()
+        super().__init__(load, "ranker-llm")
         self._cache: OrderedDict[tuple[str, tuple[str, ...]], np.ndarray] = OrderedDict()
         self._max_texts = max_texts
-        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ranker-llm")
 
     @classmethod
     def from_config(cls, config: RankerConfig) -> LlmBackend:
@@ -170,26 +165,6 @@ class LlmBackend:
         prompts = load_prompts(config.prompts_dir)["paper"]
         return cls(lambda: load_gemma(config.model_path, config.torch_threads), texts, prompts, model=config.model,
                    room_temperature=config.room_temperature)
-
-    @property
-    def ready(self) -> bool:
-        return self._scorer is not None
-
-    async def warm_up(self) -> None:
-        await asyncio.get_running_loop().run_in_executor(self._executor, self._ensure_loaded)
-
-    async def rank(self, query: Query) -> RankOutcome:
-        return await asyncio.get_running_loop().run_in_executor(self._executor, self.rank_sync, query)
-
-    async def close(self) -> None:
-        self._executor.shutdown(wait=False, cancel_futures=True)
-
-    def _ensure_loaded(self) -> RoomScorer:
-        with self._load_lock:
-            if self._scorer is None:
-                log.info("loading %s", self.name)
-                self._scorer = self._load()
-            return self._scorer
 
     def logprobs(self, text: str, rooms: tuple[str, ...]) -> np.ndarray:
         """Cached per (text, rooms): the same question is never asked twice."""
