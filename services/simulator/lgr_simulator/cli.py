@@ -63,10 +63,20 @@ def house_main(argv: list[str] | None = None) -> int:
         return 2
 
 
+def house_problems(data: dict, house_id: str, file: str | None = None) -> tuple[list[str], GroundTruth]:
+    """What `lgr house check` finds wrong with a house JSON (an empty list: nothing) and its
+    ground truth; raises HouseError for a house that does not parse. `lgr eval --houses-from`
+    skips the houses this rejects."""
+    house = parse_house(data, house_id, file)
+    truth = GroundTruth(house, SimulatorConfig())
+    problems = [f"room {room.id} ({room.room_type}) is not reachable from the largest navigable region"
+                for room in truth.unreachable_rooms()]
+    return problems, truth
+
+
 def _check(file: Path) -> int:
-    house = parse_house(read_house_json(file), file.stem, str(file))
-    config = SimulatorConfig()
-    truth = GroundTruth(house, config)
+    problems, truth = house_problems(read_house_json(file), file.stem, str(file))
+    house, config = truth.house, truth.config
     print(f"house {house.house_id} ({file})")
     print(f"rooms: {len(house.rooms)}")
     for room in house.rooms:
@@ -78,12 +88,11 @@ def _check(file: Path) -> int:
     print(f"navigable area: {truth.navigable_area_m2:.1f} m2 (robot radius {config.robot_radius_m} m, "
           f"{config.grid_resolution_m * 100:g} cm grid)")
     print(f"targets: {', '.join(truth.target_types()) or 'none'}")
-    unreachable = truth.unreachable_rooms()
-    for room in unreachable:
-        print(f"problem: room {room.id} ({room.room_type}) is not reachable from the largest navigable region")
-    if not unreachable:
+    for problem in problems:
+        print(f"problem: {problem}")
+    if not problems:
         print("all rooms reachable")
-    return 1 if unreachable else 0
+    return 1 if problems else 0
 
 
 def _generate(seed: int, out: Path) -> int:

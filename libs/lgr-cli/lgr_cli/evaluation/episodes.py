@@ -41,6 +41,7 @@ from lgr_common.settings import LgrSettings
 
 from lgr_cli.configuration import load_service_settings
 from lgr_cli.evaluation.bounds import RANKERS
+from lgr_cli.evaluation.houses import houses_from, skip_failing
 from lgr_cli.evaluation.report import sort_records, summary_markdown, write_results
 from lgr_cli.evaluation.runner import EpisodeRecord, EpisodeTask, run_task, run_task_retrying
 from lgr_cli.evaluation.sets import SETS, house_files
@@ -56,6 +57,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="lgr eval", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--house", action="append", default=[], type=Path, help="ProcTHOR house JSON (repeatable)")
+    parser.add_argument("--houses-from", action="append", default=[], metavar="DIR|GLOB",
+                        help="every house JSON of a folder (or a glob; repeatable); those that fail "
+                             "`lgr house check` are skipped and listed (houses.py)")
     parser.add_argument("--set", choices=sorted(SETS), dest="house_set",
                         help="a fixed house set of the protocol (tuning or report; navigator README)")
     parser.add_argument("--houses-dir", type=Path, default=Path("data/houses"), help="where the set's real houses are")
@@ -74,6 +78,17 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--mode", choices=("inprocess", "services"), default="inprocess")
     parser.add_argument("--jobs", type=int, default=1, help="episodes in parallel (worker processes or robots)")
+    parser.add_argument("--executor", choices=("local", "ray"), default="local",
+                        help="inprocess: where episodes run: local worker processes (default), or Ray tasks "
+                             "(pip install 'lgr-cli[ray]'; ray_executor.py)")
+    parser.add_argument("--ray-address", metavar="ADDR", default=None,
+                        help="--executor ray: the cluster to join (default RAY_ADDRESS, else a private one "
+                             "on this machine with --jobs CPUs)")
+    parser.add_argument("--ray-retries", type=int, default=3, metavar="N",
+                        help="--executor ray: runs of a task whose worker or node died (default 3)")
+    parser.add_argument("--ray-task-timeout", type=float, default=1800.0, metavar="S",
+                        help="--executor ray: an episode with no result S seconds after submission is "
+                             "cancelled and recorded as an error (default 1800)")
     parser.add_argument("--pictures", type=int, default=2, help="episodes per house and policy drawn as PNG")
     parser.add_argument("--max-viewpoints", type=int, default=40)
     parser.add_argument("--max-distance", type=float, default=200.0, help="metres")
@@ -90,6 +105,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if (args.rerun is not None or args.record is not None) and args.mode == "inprocess" and args.jobs > 1:
         parser.error("--rerun and --record record in-process episodes with --jobs 1 only (or use --mode services)")
+    _check_executor(parser, args)
     from lgr_navigator.policies import POLICIES as KNOWN
 
     args.policy_list = []
@@ -121,12 +137,42 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             args.house = [*house_files(args.house_set, args.generated_dir, args.houses_dir), *args.house]
         except FileNotFoundError as exc:
             parser.error(str(exc))
+    args.checked_houses = set()
+    for spec in args.houses_from:
+        try:
+            found = houses_from(spec)
+        except FileNotFoundError as exc:
+            parser.error(str(exc))
+        args.checked_houses.update(found)
+        args.house.extend(found)
     if not args.house:
-        parser.error("give --house FILE (repeatable) or --set tuning|report")
+        parser.error("give --house FILE (repeatable), --houses-from DIR|GLOB or --set tuning|report")
     for house in args.house:
         if not house.is_file():
             parser.error(f"no such house file: {house}")
+    args.house = list(dict.fromkeys(args.house))
+    stems: dict[str, Path] = {}
+    for house in args.house:
+        if stems.setdefault(house.stem, house) != house:
+            parser.error(f"two houses with the id {house.stem!r}: {stems[house.stem]} and {house}")
     return args
+
+
+def _check_executor(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    if args.executor == "local":
+        if args.ray_address is not None:
+            parser.error("--ray-address needs --executor ray")
+        return
+    if args.mode != "inprocess":
+        parser.error("--executor ray runs --mode inprocess episodes (the services scale by their own workers)")
+    if args.rerun is not None or args.record is not None:
+        parser.error("--rerun and --record need --executor local")
+    if args.ray_retries < 0 or args.ray_task_timeout <= 0:
+        parser.error("--ray-retries must be >= 0 and --ray-task-timeout > 0")
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        parser.error("--executor ray needs Ray: pip install 'lgr-cli[ray]'")
 
 
 def house_ref(path: Path, inline: bool) -> HouseRef:
@@ -238,6 +284,12 @@ def _collect(houses: list[HouseRef], results: Iterable) -> Episodes:
 
 async def run_inprocess(args: argparse.Namespace, progress: Progress) -> dict:
     """Runs the episodes; returns what happened to the worker processes (for the meta)."""
+    if args.executor == "ray":
+        from lgr_cli.evaluation.ray_executor import run_on_ray
+
+        return await run_on_ray(args, progress)
+    args.house, skipped = skip_failing(args.house, args.checked_houses)
+    extra = {"skipped_houses": skipped} if skipped else {}
     houses = [house_ref(p, inline=False) for p in args.house]
     tasks = progress.start(make_tasks(args, await sample_inprocess(houses, args.episodes, args.seed)))
     if args.jobs == 1:
@@ -251,17 +303,17 @@ async def run_inprocess(args: argparse.Namespace, progress: Progress) -> dict:
                 progress.update(await _guarded(backend, task))
         finally:
             robot.close()
-        return {}
+        return extra
     from lgr_cli.evaluation.workers import PoolReport, run_parallel
 
     report = PoolReport()
     for record in run_parallel(tasks, args.jobs, recycle_every=args.recycle_every, report=report):
         progress.update(record)
-    return {"workers": report.to_json()}
+    return {"workers": report.to_json(), **extra}
 
 
 async def run_services(args: argparse.Namespace, progress: Progress,
-                       ready_timeout_s: float = 60.0) -> None:
+                       ready_timeout_s: float = 60.0) -> dict:
     from lgr_common.bus import Bus
 
     from lgr_cli.evaluation.services import ServicesRobot
@@ -273,6 +325,7 @@ async def run_services(args: argparse.Namespace, progress: Progress,
         if recording is not None:
             recording.watch(bus)
             robots = [recording.backend(robot) for robot in robots]
+        args.house, skipped = skip_failing(args.house, args.checked_houses)
         houses = [house_ref(p, inline=True) for p in args.house]
         results = []
         for house in houses:
@@ -289,6 +342,7 @@ async def run_services(args: argparse.Namespace, progress: Progress,
         await asyncio.gather(*(drive(robot) for robot in robots))
     finally:
         bus.close()
+    return {"skipped_houses": skipped} if skipped else {}
 
 
 async def _guarded(backend, task: EpisodeTask, retry: bool = False) -> EpisodeRecord:
@@ -346,7 +400,7 @@ def main(argv: list[str] | None = None) -> int:
     wall_s = time.perf_counter() - started
     records = progress.records()
     ran, resumed = progress.ran, len(records) - progress.ran
-    meta = {"command": command, "mode": args.mode, "seed": args.seed, "jobs": args.jobs,
+    meta = {"command": command, "mode": args.mode, "executor": args.executor, "seed": args.seed, "jobs": args.jobs,
             "set": args.house_set, "profile": args.profile,
             "houses": [str(h) for h in args.house], "policies": args.policy_list, "episodes_per_house": args.episodes,
             "wall_s": round(wall_s, 1), "episodes_run": ran, "resumed": resumed,
@@ -357,6 +411,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"results: {args.out / 'results.json'}\nsummary: {args.out / 'summary.md'}")
     if pictures:
         print(f"pictures: {len(pictures)} PNG in {args.out / 'pictures'}")
+    skipped = extra.get("skipped_houses", [])
+    if skipped:
+        print(f"lgr eval: skipped {len(skipped)} houses that fail `lgr house check` (results.json "
+              f"meta.skipped_houses):", file=sys.stderr)
+        for house in skipped:
+            print(f"  {house['house']}: {house['problem']}", file=sys.stderr)
     errors = sum(1 for r in records if r.error)
     if errors:
         print(f"lgr eval: {errors} of {len(records)} episodes ended with an error (see results.json)", file=sys.stderr)

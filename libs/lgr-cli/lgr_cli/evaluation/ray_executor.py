@@ -1,0 +1,280 @@
+"""`lgr eval --executor ray [--ray-address ADDR]`: the episodes of `--mode inprocess` as Ray tasks,
+for runs of thousands of houses on a cluster (`pip install 'lgr-cli[ray]'`; imported only then).
+
+- **One episode, one task**, running the same in-process stack as `--executor local`
+  (`InProcessRobot` and `run_task`, one robot per Ray worker process, kept for the next task), so
+  the metrics are those of a local run for the same seed: every seed comes from the episode,
+  never from the worker, the node or the order.
+- **Houses go through the object store**: the driver reads each house JSON once and `ray.put`s
+  it; a task carries the reference, so a node fetches a house once (then every worker on it
+  maps the node's copy) and a worker keeps the last houses it parsed. Nodes need no shared disk.
+- **Episode sampling and `--houses-from` checks run on the cluster too** (one task per house),
+  with the driver gathering the episode specs in house order (the same specs as the local
+  sampler: it is seeded by the house and `--seed`).
+- **The driver writes the journal** (`episodes.jsonl`) as results arrive, so `--resume` works as
+  with the local pool, and draws the progress bar with the running SPL. Pictures are drawn by
+  the worker and sent back as PNG bytes, written by the driver.
+- **Failures**: a task whose worker process or node dies is retried by Ray
+  (`--ray-retries`, default 3); one that keeps dying, or whose result is lost, is recorded as
+  that episode's error (`stop_reason: error`, Ray's message) and the run goes on. A task with no
+  result `--ray-task-timeout` seconds after it was submitted is cancelled (its worker killed) and
+  recorded the same way, so a wedged task or a cluster that lost every node never hangs the run.
+  An exception inside an episode is its error, as in the local pool (not retried).
+- **Backpressure**: at most twice the cluster's CPUs tasks are in flight (re-read every 30 s, so
+  nodes that join are used), so 10,000 houses × N episodes never sit in the driver as futures.
+- **Settings**: the driver's `LGR_*` variables (and the Hugging Face offline switches) are sent
+  to every worker through the job's `runtime_env`, so a node's own environment cannot change a
+  result. Every node needs the same installation (`make venv`, or the service images).
+
+Without `--ray-address` (and no `RAY_ADDRESS`), a private Ray instance is started on this
+machine with `--jobs` CPUs and stopped at the end.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import logging
+import os
+import tempfile
+import time
+from collections import OrderedDict, deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import ray
+from ray.exceptions import RayError
+
+from lgr_common.errors import from_info
+from lgr_common.messages import EpisodeSpec, EpisodesQuery, HouseRef
+
+from lgr_cli.evaluation.runner import EpisodeRecord, EpisodeTask, run_task
+
+log = logging.getLogger(__name__)
+
+RETRIES = 3
+TASK_TIMEOUT_S = 1800.0
+IN_FLIGHT_PER_CPU = 2
+RESOURCES_EVERY_S = 30.0
+WORKER_HOUSES = 8
+"""Houses a worker process keeps deserialised (the simulator keeps their parse besides)."""
+SHIPPED_ENV = ("HF_HUB_OFFLINE", "TRANSFORMERS_OFFLINE", "HF_HOME")
+
+
+@dataclass
+class RayReport:
+    """What the cluster did (for results.json's meta)."""
+
+    address: str | None = None
+    nodes: int = 0
+    cpus: float = 0.0
+    houses_shipped: int = 0
+    episodes_given_up: int = 0
+    episodes_timed_out: int = 0
+
+    def to_json(self) -> dict:
+        return dict(self.__dict__)
+
+
+def worker_env() -> dict[str, str]:
+    """The driver's variables every worker gets: all `LGR_*` (the cores' settings, the profile)."""
+    return {k: v for k, v in os.environ.items() if k.startswith("LGR_") or k in SHIPPED_ENV}
+
+
+def connect(address: str | None, cpus: int) -> RayReport:
+    """Join the cluster at `address` (or RAY_ADDRESS), else start a private one with `cpus` CPUs."""
+    options = dict(runtime_env={"env_vars": worker_env()}, logging_level=logging.WARNING,
+                   log_to_driver=True, configure_logging=True)
+    if address is None and not os.environ.get("RAY_ADDRESS"):
+        ray.init(num_cpus=cpus, include_dashboard=False, **options)
+    else:
+        ray.init(address=address, **options)
+    nodes = [n for n in ray.nodes() if n.get("Alive")]
+    return RayReport(address=address or os.environ.get("RAY_ADDRESS"), nodes=len(nodes),
+                     cpus=float(ray.cluster_resources().get("CPU", 0.0)))
+
+
+# -- on the workers -----------------------------------------------------------------------------
+class _Worker:
+    """What one Ray worker process keeps between tasks: its robot, a sampler, recent houses."""
+
+    robot = None
+    sampler = None
+    loop: asyncio.AbstractEventLoop | None = None
+    houses: OrderedDict[str, dict] = OrderedDict()
+
+    @classmethod
+    def house(cls, box: list) -> dict:
+        """The house JSON behind `box[0]` (an ObjectRef, not resolved by Ray so that a worker
+        that has it already skips the fetch)."""
+        key = box[0].hex()
+        if key not in cls.houses:
+            cls.houses[key] = ray.get(box[0])
+            while len(cls.houses) > WORKER_HOUSES:
+                cls.houses.popitem(last=False)
+        cls.houses.move_to_end(key)
+        return cls.houses[key]
+
+    @classmethod
+    def start(cls) -> None:
+        if cls.loop is None:
+            from lgr_common.logs import setup_logging
+
+            setup_logging("eval", "WARNING")
+            cls.loop = asyncio.new_event_loop()
+
+
+@ray.remote(num_cpus=1)
+def _prepare(house_id: str, file: str, box: list, count: int, seed: int, check: bool) -> tuple:
+    """`(episodes, None)`, or `(None, problem)` for a house that fails the check, or
+    `(None, ErrorInfo)` when sampling fails."""
+    _Worker.start()
+    data = _Worker.house(box)
+    if check:
+        from lgr_cli.evaluation.houses import house_problem
+
+        problem = house_problem(data, house_id, file)
+        if problem is not None:
+            return None, problem
+    if _Worker.sampler is None:
+        from lgr_simulator.settings import SimulatorSettings
+        from lgr_simulator.simulator import Simulator
+
+        _Worker.sampler = Simulator("sampler", SimulatorSettings.load().config())
+    result = _Worker.sampler.episodes(EpisodesQuery(house=HouseRef(house_id=house_id, house=data), count=count,
+                                                    seed=seed))
+    if result.error is not None:
+        return None, result.error
+    return result.episodes, None
+
+
+@ray.remote(num_cpus=1)
+def _episode(task: EpisodeTask, box: list) -> tuple[EpisodeRecord, bytes | None]:
+    """One episode on this worker's robot; the record and the picture's PNG bytes (if drawn)."""
+    from lgr_cli.evaluation.inprocess import InProcessRobot
+
+    _Worker.start()
+    if _Worker.robot is None:
+        _Worker.robot = InProcessRobot(f"ray{os.getpid()}")
+    task = dataclasses.replace(task, house=HouseRef(house_id=task.house.house_id, house=_Worker.house(box)))
+    with tempfile.TemporaryDirectory(prefix="lgr-eval-ray-") as tmp:
+        picture = Path(tmp) / "picture.png"
+        if task.picture is not None:
+            task = dataclasses.replace(task, picture=str(picture))
+        try:
+            record = _Worker.loop.run_until_complete(run_task(_Worker.robot, task))
+        except Exception as exc:  # a bug in one episode is that episode's error, as in the local pool
+            log.exception("episode %s failed", task.episode_id)
+            record = EpisodeRecord.failed(task, f"{type(exc).__name__}: {exc}")
+        return record, picture.read_bytes() if picture.is_file() else None
+
+
+# -- the driver ---------------------------------------------------------------------------------
+def ship_houses(paths: list[Path], report: RayReport) -> dict[str, ray.ObjectRef]:
+    """Each house JSON read once here and put in the object store: house id -> reference."""
+    from lgr_simulator.house import read_house_json
+
+    refs = {}
+    for path in paths:
+        refs[path.stem] = ray.put(read_house_json(path))
+        report.houses_shipped += 1
+    return refs
+
+
+def sample(paths: list[Path], refs: dict[str, ray.ObjectRef], count: int, seed: int, checked: set[Path],
+           retries: int = RETRIES) -> tuple[dict[str, list[EpisodeSpec]], list[dict]]:
+    """The episodes of every house (in `paths` order) and the houses skipped: those of `checked`
+    that fail `lgr house check` or cannot be sampled. A house not in `checked` whose sampling
+    fails stops the run, as with the local sampler."""
+    futures = [_prepare.options(max_retries=retries).remote(p.stem, str(p), [refs[p.stem]], count, seed,
+                                                            p in checked) for p in paths]
+    episodes, skipped = {}, []
+    for path, future in zip(paths, futures):
+        try:
+            specs, problem = ray.get(future)
+        except RayError as exc:
+            specs, problem = None, f"sampling on the cluster failed: {_brief(exc)}"
+        if specs is not None:
+            episodes[path.stem] = specs
+            continue
+        if path not in checked:
+            if isinstance(problem, str):
+                raise RuntimeError(f"house {path}: {problem}")
+            raise from_info(problem)
+        why = problem if isinstance(problem, str) else f"episode sampling: {problem.message}"
+        log.warning("skipping house %s: %s", path, why)
+        skipped.append({"house": str(path), "problem": why})
+    return episodes, skipped
+
+
+def run_tasks(tasks: list[EpisodeTask], submit: Callable[[EpisodeTask], ray.ObjectRef], report: RayReport,
+              task_timeout_s: float = TASK_TIMEOUT_S, poll_s: float = 1.0) -> Iterator[EpisodeRecord]:
+    """Submit tasks (at most twice the cluster's CPUs in flight) and yield one record per task, in
+    completion order; `submit(task)` returns the reference of `(record, picture bytes)`."""
+    queue = deque(tasks)
+    flight: dict[ray.ObjectRef, tuple[EpisodeTask, float]] = {}
+    window, checked = _window(), time.monotonic()
+    while queue or flight:
+        if time.monotonic() - checked > RESOURCES_EVERY_S:
+            window, checked = _window(), time.monotonic()
+        while queue and len(flight) < window:
+            task = queue.popleft()
+            flight[submit(task)] = (task, time.monotonic())
+        ready, _ = ray.wait(list(flight), num_returns=1, timeout=poll_s)
+        for ref in ready:
+            task, _ = flight.pop(ref)
+            try:
+                record, picture = ray.get(ref)
+            except RayError as exc:
+                report.episodes_given_up += 1
+                log.warning("episode %s given up by Ray: %s", task.episode_id, _brief(exc))
+                record = EpisodeRecord.failed(task, f"Ray gave up on this episode: {_brief(exc)}")
+            else:
+                if picture is not None and task.picture is not None:
+                    Path(task.picture).parent.mkdir(parents=True, exist_ok=True)
+                    Path(task.picture).write_bytes(picture)
+            yield record
+        now = time.monotonic()
+        for ref, (task, submitted) in list(flight.items()):
+            if now - submitted > task_timeout_s:
+                del flight[ref]
+                ray.cancel(ref, force=True)
+                report.episodes_timed_out += 1
+                log.warning("episode %s: no result %.0f s after it was submitted; cancelled", task.episode_id,
+                            now - submitted)
+                yield EpisodeRecord.failed(task, f"no result from the cluster within {task_timeout_s:g} s "
+                                                 f"(cancelled)")
+
+
+def _window() -> int:
+    return max(1, int(IN_FLIGHT_PER_CPU * ray.cluster_resources().get("CPU", 1.0)))
+
+
+def _brief(exc: BaseException) -> str:
+    """Ray's error, first line only (its messages carry pages of advice)."""
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0] if text else ''}".strip()
+
+
+async def run_on_ray(args, progress) -> dict:
+    """`--executor ray`: sample, then run every episode on the cluster; returns the meta's extra."""
+    from lgr_cli.evaluation.episodes import house_ref, make_tasks
+
+    report = connect(args.ray_address, args.jobs)
+    try:
+        refs = ship_houses(list(args.house), report)
+        specs, skipped = sample(list(args.house), refs, args.episodes, args.seed, args.checked_houses,
+                                args.ray_retries)
+        args.house = [p for p in args.house if p.stem in specs]
+        episodes = {p.stem: (house_ref(p, inline=False), specs[p.stem]) for p in args.house}
+        tasks = progress.start(make_tasks(args, episodes))
+
+        def submit(task: EpisodeTask) -> ray.ObjectRef:
+            return _episode.options(max_retries=args.ray_retries).remote(task, [refs[task.spec.house_id]])
+
+        for record in run_tasks(tasks, submit, report, args.ray_task_timeout):
+            progress.update(record)
+    finally:
+        ray.shutdown()
+    return {"ray": report.to_json(), **({"skipped_houses": skipped} if skipped else {})}
