@@ -187,8 +187,8 @@ def sample(paths: list[Path], refs: dict[str, ray.ObjectRef], count: int, seed: 
     """The episodes of every house (in `paths` order) and the houses skipped: those of `checked`
     that fail `lgr house check` or cannot be sampled. A house not in `checked` whose sampling
     fails stops the run, as with the local sampler."""
-    futures = [_prepare.options(max_retries=retries).remote(p.stem, str(p), [refs[p.stem]], count, seed,
-                                                            p in checked) for p in paths]
+    futures = [_prepare.options(max_retries=retries, name=f"lgr-sample {p.stem}").remote(
+        p.stem, str(p), [refs[p.stem]], count, seed, p in checked) for p in paths]
     episodes, skipped = {}, []
     for path, future in zip(paths, futures):
         try:
@@ -247,6 +247,12 @@ def run_tasks(tasks: list[EpisodeTask], submit: Callable[[EpisodeTask], ray.Obje
                                                  f"(cancelled)")
 
 
+def task_name(task: EpisodeTask) -> str:
+    """The Ray task's name, which is its worker's process title while it runs (`ray::lgr-episode
+    ID` in `ps`, `top`, Ray's state API): which episode each worker is on."""
+    return f"lgr-episode {task.episode_id}"
+
+
 def _window() -> int:
     return max(1, int(IN_FLIGHT_PER_CPU * ray.cluster_resources().get("CPU", 1.0)))
 
@@ -271,7 +277,8 @@ async def run_on_ray(args, progress) -> dict:
         tasks = progress.start(make_tasks(args, episodes))
 
         def submit(task: EpisodeTask) -> ray.ObjectRef:
-            return _episode.options(max_retries=args.ray_retries).remote(task, [refs[task.spec.house_id]])
+            return _episode.options(max_retries=args.ray_retries, name=task_name(task)).remote(
+                task, [refs[task.spec.house_id]])
 
         for record in run_tasks(tasks, submit, report, args.ray_task_timeout):
             progress.update(record)

@@ -1,0 +1,226 @@
+"""`lgr eval --executor ray` on a real Ray cluster on loopback (`ray start --head` plus one worker
+node, one CPU each): 2 houses × 3 episodes × 2 policies, given with `--houses-from` beside a house
+that fails `lgr house check`. While it runs, the worker running one episode is killed once
+(SIGKILL, mid-episode: Ray retries the task) and every worker that runs another one is killed
+(Ray gives up after `--ray-retries 1`: that episode alone is recorded with the error). The
+results.json equals the one of `--executor local` on the same arguments, the given-up episode
+aside; the house that fails the check is skipped and listed by both."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray", reason="Ray is not installed: pip install 'lgr-cli[ray]' (make venv installs it)")
+
+from lgr_cli.evaluation.episodes import main as eval_main  # noqa: E402
+from lgr_cli.evaluation.report import sort_records, write_results  # noqa: E402
+from lgr_cli.evaluation.runner import EpisodeRecord  # noqa: E402
+
+from tests.conftest import HOUSES, free_port  # noqa: E402
+from tests.simulator.houses import two_rooms  # noqa: E402
+
+pytestmark = pytest.mark.slow
+FAST = {"LGR_SIM_RENDERER": "tiny", "LGR_SIM_MESHES": "false", "LGR_SIM_WIDTH": "64", "LGR_SIM_HEIGHT": "48",
+        "LGR_SIM_VIEWS": "4", "LGR_RANKER_BACKEND": "openai", "LGR_RANKER_API_KEY": "none",
+        "LGR_RANKER_RETRIES": "0", "RAY_USAGE_STATS_ENABLED": "0"}
+"""Small tiny-renderer views and a ranker that is not there (every viewpoint neutral, the
+documented fallback), so a worker starts without a language model: the executor is tested."""
+
+
+@pytest.fixture(scope="module")
+def env() -> dict[str, str]:
+    values = {**FAST, "LGR_RANKER_BASE_URL": f"http://127.0.0.1:{free_port()}"}
+    saved = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    yield dict(os.environ)
+    for key, value in saved.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
+
+
+class Node:
+    """`ray start --block` in a process group of its own (stopped with the group, by its id)."""
+
+    def __init__(self, args: list[str], env: dict[str, str]) -> None:
+        ray_cli = Path(sys.executable).with_name("ray")
+        self.process = subprocess.Popen([str(ray_cli), "start", "--block", "--num-cpus", "1",
+                                         "--object-store-memory", str(100 * 1024 * 1024),
+                                         "--disable-usage-stats", *args], env=env, stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        self.lines: list[str] = []
+        self.started = threading.Event()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.process.stdout:
+            self.lines.append(line)
+            if "Ray runtime started" in line:
+                self.started.set()
+
+    def wait(self, timeout_s: float = 120.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not self.started.wait(0.5):
+            assert self.process.poll() is None and time.monotonic() < deadline, "".join(self.lines[-30:])
+
+    def stop(self) -> None:
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            try:
+                os.killpg(self.process.pid, sig)
+            except ProcessLookupError:
+                return
+            try:
+                self.process.wait(10)
+            except subprocess.TimeoutExpired:
+                continue
+            time.sleep(1.0 if sig == signal.SIGTERM else 0)  # the raylet's children after it
+
+
+@pytest.fixture(scope="module")
+def cluster(env):
+    """A head and a worker node on loopback; yields the address."""
+    port = free_port()
+    head = Node(["--head", "--node-ip-address", "127.0.0.1", "--port", str(port), "--include-dashboard=false"], env)
+    nodes = [head]
+    try:
+        head.wait()
+        nodes.append(Node(["--address", f"127.0.0.1:{port}", "--node-ip-address", "127.0.0.1"], env))
+        nodes[1].wait()
+        yield f"127.0.0.1:{port}"
+    finally:
+        for node in reversed(nodes):
+            node.stop()
+
+
+@pytest.fixture(scope="module")
+def houses(tmp_path_factory) -> Path:
+    """ProcTHOR-10K's layout: a folder of house JSONs, one of which fails `lgr house check`."""
+    folder = tmp_path_factory.mktemp("houses")
+    for name in ("procthor_4room_mq1", "procthor_kitchen_living_mq8"):
+        shutil.copy(HOUSES / f"{name}.json", folder / f"{name}.json")
+    (folder / "closed.json").write_text(json.dumps(two_rooms(door=False)))  # a room without a door
+    return folder
+
+
+def arguments(houses: Path, out: Path) -> list[str]:
+    return ["--houses-from", str(houses), "--episodes", "3", "--policies", "nearest,random", "--seed", "5",
+            "--max-viewpoints", "4", "--pictures", "0", "--out", str(out)]
+
+
+def ray_tasks() -> dict[int, str]:
+    """pid -> process title of this machine's Ray workers running a task (`ray::NAME`)."""
+    out = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                title = (entry / "cmdline").read_bytes().split(b"\0", 1)[0].decode(errors="replace")
+            except OSError:
+                continue
+            if title.startswith("ray::lgr-episode "):
+                out[int(entry.name)] = title.removeprefix("ray::lgr-episode ")
+    return out
+
+
+class Killer(threading.Thread):
+    """SIGKILL to the worker running episode `once` (the first time only) and to every worker that
+    runs episode `always`, while they run it."""
+
+    def __init__(self, once: str, always: str) -> None:
+        super().__init__(daemon=True)
+        self.once, self.always = once, always
+        self.killed: dict[int, str] = {}
+        self.done = threading.Event()
+
+    def run(self) -> None:
+        while not self.done.wait(0.05):
+            for pid, episode in ray_tasks().items():
+                if pid in self.killed:
+                    continue
+                if episode == self.always or (episode == self.once and self.once not in self.killed.values()):
+                    try:
+                        os.kill(pid, signal.SIGKILL)
+                    except ProcessLookupError:
+                        continue
+                    self.killed[pid] = episode
+
+
+def comparable(results: dict) -> dict:
+    episodes = [{k: v for k, v in e.items() if k != "wall_s"} for e in results["episodes"]]
+    meta = {k: results["meta"].get(k) for k in ("houses", "policies", "episodes_per_house", "seed", "skipped_houses")}
+    return {**results, "episodes": episodes, "meta": meta}
+
+
+def test_ray_run_with_killed_workers_gives_the_local_results(cluster, houses, tmp_path, env, capsys) -> None:
+    local_out, ray_out = tmp_path / "local", tmp_path / "ray"
+    assert eval_main(arguments(houses, local_out)) == 0
+    assert "skipped 1 houses" in capsys.readouterr().err
+    local = json.loads((local_out / "results.json").read_text())
+    assert len(local["episodes"]) == 12 and not any(e["error"] for e in local["episodes"])
+    assert [h["house"] for h in local["meta"]["skipped_houses"]] == [str(houses / "closed.json")]
+    assert "not reachable" in local["meta"]["skipped_houses"][0]["problem"]
+
+    order = [f"{e['episode']}-{e['policy']}" for e in local["episodes"]]
+    killer = Killer(once=order[2], always=order[7])
+    killer.start()
+    try:
+        run = subprocess.run([sys.executable, "-m", "lgr_cli", "eval", *arguments(houses, ray_out),
+                              "--executor", "ray", "--ray-address", cluster, "--ray-retries", "1"],
+                             env=env, capture_output=True, text=True, timeout=300)
+    finally:
+        killer.done.set()
+        killer.join()
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert "lgr eval: 100%" in run.stderr and "skipped 1 houses" in run.stderr
+    assert sorted(killer.killed.values()) == sorted([order[2], order[7], order[7]])  # mid-episode, 3 workers
+
+    results = json.loads((ray_out / "results.json").read_text())
+    assert results["meta"]["ray"]["nodes"] == 2 and results["meta"]["ray"]["episodes_given_up"] == 1
+    given_up = [e for e in results["episodes"] if e["error"]]
+    assert [f"{e['episode']}-{e['policy']}" for e in given_up] == [order[7]]
+    assert given_up[0]["stop_reason"] == "error" and "Ray gave up" in given_up[0]["error"]
+    journal = [json.loads(line) for line in (ray_out / "episodes.jsonl").read_text().splitlines()]
+    assert len(journal) == 12  # written by the driver as the results came
+
+    # The local results with that one episode given up the same way: equal in every other respect.
+    expected_records = [EpisodeRecord(**e) for e in local["episodes"]]
+    expected_records[7] = EpisodeRecord(**given_up[0])
+    expected = write_results(tmp_path / "expected", sort_records(expected_records, ["nearest", "random"]),
+                             local["meta"])
+    assert comparable(results) == comparable(json.loads(json.dumps(expected)))
+
+
+def test_a_task_without_a_result_is_cancelled_and_recorded(cluster, env) -> None:
+    """A task the cluster never runs (it asks for a resource no node has) does not hang the run:
+    after the timeout it is cancelled and recorded as that episode's error."""
+    from lgr_common.messages import EpisodesQuery, HouseRef
+
+    from lgr_cli.evaluation import ray_executor
+    from lgr_cli.evaluation.runner import EpisodeTask
+    from lgr_simulator.simulator import Simulator
+
+    simulator = Simulator("sampler")
+    house = HouseRef(house_id="mq1", path=str(HOUSES / "procthor_4room_mq1.json"))
+    spec = simulator.episodes(EpisodesQuery(house=house, count=1, seed=0)).episodes[0]
+    simulator.close()
+    task = EpisodeTask(spec, house, "random", 0)
+    report = ray_executor.connect(cluster, 1)
+    try:
+        def submit(task):
+            return ray_executor._episode.options(resources={"no-such-node": 1}).remote(task, [ray.put({})])
+
+        records = list(ray_executor.run_tasks([task], submit, report, task_timeout_s=1.0, poll_s=0.2))
+    finally:
+        ray.shutdown()
+    assert [r.stop_reason for r in records] == ["error"] and "within 1 s" in records[0].error
+    assert report.episodes_timed_out == 1 and report.nodes == 2
