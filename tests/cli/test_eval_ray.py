@@ -75,32 +75,48 @@ class Node:
             assert self.process.poll() is None and time.monotonic() < deadline, "".join(self.lines[-30:])
 
     def stop(self) -> None:
-        for sig in (signal.SIGTERM, signal.SIGKILL):
-            try:
-                os.killpg(self.process.pid, sig)
-            except ProcessLookupError:
-                return
-            try:
-                self.process.wait(10)
-            except subprocess.TimeoutExpired:
-                continue
-            time.sleep(1.0 if sig == signal.SIGTERM else 0)  # the raylet's children after it
+        """SIGKILL to the node's process group: `ray start`, its raylet (and GCS) and their workers."""
+        try:
+            os.killpg(self.process.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        self.process.wait(30)
+
+
+class Cluster:
+    """A head and a worker node on loopback, started in the background: `address()` waits."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        self.env, self.port = env, free_port()
+        self.nodes = [Node(["--head", "--node-ip-address", "127.0.0.1", "--port", str(self.port),
+                            "--include-dashboard=false"], env)]
+        self.joining = threading.Thread(target=self._join, daemon=True)
+        self.joining.start()
+
+    def _join(self) -> None:
+        if self.nodes[0].started.wait(120):
+            self.nodes.append(Node(["--address", f"127.0.0.1:{self.port}", "--node-ip-address", "127.0.0.1"],
+                                   self.env))
+
+    def address(self) -> str:
+        self.nodes[0].wait()
+        self.joining.join()
+        self.nodes[1].wait()
+        return f"127.0.0.1:{self.port}"
+
+    def stop(self) -> None:
+        self.joining.join()
+        for node in reversed(self.nodes):
+            node.stop()
 
 
 @pytest.fixture(scope="module")
 def cluster(env):
-    """A head and a worker node on loopback; yields the address."""
-    port = free_port()
-    head = Node(["--head", "--node-ip-address", "127.0.0.1", "--port", str(port), "--include-dashboard=false"], env)
-    nodes = [head]
+    cluster = Cluster(env)
     try:
-        head.wait()
-        nodes.append(Node(["--address", f"127.0.0.1:{port}", "--node-ip-address", "127.0.0.1"], env))
-        nodes[1].wait()
-        yield f"127.0.0.1:{port}"
+        yield cluster
     finally:
-        for node in reversed(nodes):
-            node.stop()
+        cluster.stop()
 
 
 @pytest.fixture(scope="module")
@@ -175,7 +191,7 @@ def test_ray_run_with_killed_workers_gives_the_local_results(cluster, houses, tm
     killer.start()
     try:
         run = subprocess.run([sys.executable, "-m", "lgr_cli", "eval", *arguments(houses, ray_out),
-                              "--executor", "ray", "--ray-address", cluster, "--ray-retries", "1"],
+                              "--executor", "ray", "--ray-address", cluster.address(), "--ray-retries", "1"],
                              env=env, capture_output=True, text=True, timeout=300)
     finally:
         killer.done.set()
@@ -214,7 +230,7 @@ def test_a_task_without_a_result_is_cancelled_and_recorded(cluster, env) -> None
     spec = simulator.episodes(EpisodesQuery(house=house, count=1, seed=0)).episodes[0]
     simulator.close()
     task = EpisodeTask(spec, house, "random", 0)
-    report = ray_executor.connect(cluster, 1)
+    report = ray_executor.connect(cluster.address(), 1)
     try:
         def submit(task):
             return ray_executor._episode.options(resources={"no-such-node": 1}).remote(task, [ray.put({})])
