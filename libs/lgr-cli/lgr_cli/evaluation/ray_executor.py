@@ -87,7 +87,8 @@ def connect(address: str | None, cpus: int) -> RayReport:
     options = dict(runtime_env={"env_vars": worker_env()}, logging_level=logging.WARNING,
                    log_to_driver=True, configure_logging=True)
     if address is None and not os.environ.get("RAY_ADDRESS"):
-        ray.init(num_cpus=cpus, include_dashboard=False, **options)
+        # "local": a new instance, even where `ray start` left a cluster (or its address file) here.
+        ray.init(address="local", num_cpus=cpus, include_dashboard=False, **options)
     else:
         ray.init(address=address, **options)
     nodes = [n for n in ray.nodes() if n.get("Alive")]
@@ -247,6 +248,13 @@ def run_tasks(tasks: list[EpisodeTask], submit: Callable[[EpisodeTask], ray.Obje
                                                  f"(cancelled)")
 
 
+def submitter(refs: dict[str, ray.ObjectRef], retries: int = RETRIES) -> Callable[[EpisodeTask], ray.ObjectRef]:
+    """`submit(task)` for `run_tasks`: the episode as a named task with its house's reference."""
+    def submit(task: EpisodeTask) -> ray.ObjectRef:
+        return _episode.options(max_retries=retries, name=task_name(task)).remote(task, [refs[task.spec.house_id]])
+    return submit
+
+
 def task_name(task: EpisodeTask) -> str:
     """The Ray task's name, which is its worker's process title while it runs (`ray::lgr-episode
     ID` in `ps`, `top`, Ray's state API): which episode each worker is on."""
@@ -275,12 +283,7 @@ async def run_on_ray(args, progress) -> dict:
         args.house = [p for p in args.house if p.stem in specs]
         episodes = {p.stem: (house_ref(p, inline=False), specs[p.stem]) for p in args.house}
         tasks = progress.start(make_tasks(args, episodes))
-
-        def submit(task: EpisodeTask) -> ray.ObjectRef:
-            return _episode.options(max_retries=args.ray_retries, name=task_name(task)).remote(
-                task, [refs[task.spec.house_id]])
-
-        for record in run_tasks(tasks, submit, report, args.ray_task_timeout):
+        for record in run_tasks(tasks, submitter(refs, args.ray_retries), report, args.ray_task_timeout):
             progress.update(record)
     finally:
         ray.shutdown()
