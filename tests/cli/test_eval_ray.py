@@ -149,8 +149,8 @@ def ray_tasks() -> dict[int, str]:
 
 
 class Killer(threading.Thread):
-    """SIGKILL to the worker running episode `once` (the first time only) and to every worker that
-    runs episode `always`, while they run it."""
+    """SIGKILL, while they run it, to the worker of the task titled `once` (the first time only) and
+    to every worker of a task that starts with episode `always` (alone or as a batch's first)."""
 
     def __init__(self, once: str, always: str) -> None:
         super().__init__(daemon=True)
@@ -163,7 +163,8 @@ class Killer(threading.Thread):
             for pid, episode in ray_tasks().items():
                 if pid in self.killed:
                     continue
-                if episode == self.always or (episode == self.once and self.once not in self.killed.values()):
+                poisoned = episode == self.always or episode.startswith(f"{self.always} +")
+                if poisoned or (episode == self.once and self.once not in self.killed.values()):
                     try:
                         os.kill(pid, signal.SIGKILL)
                     except ProcessLookupError:
@@ -186,31 +187,37 @@ def test_ray_run_with_killed_workers_gives_the_local_results(cluster, houses, tm
     assert [h["house"] for h in local["meta"]["skipped_houses"]] == [str(houses / "closed.json")]
     assert "not reachable" in local["meta"]["skipped_houses"][0]["problem"]
 
+    # Batches of 2: one episode of one house, both policies (nearest first). The batch of
+    # order[2] dies once (Ray runs it again); the batch of order[6] keeps dying, is split, and
+    # then order[6] alone keeps dying (given up) while order[7] completes on its own.
     order = [f"{e['episode']}-{e['policy']}" for e in local["episodes"]]
-    killer = Killer(once=order[2], always=order[7])
+    killer = Killer(once=f"{order[2]} +1", always=order[6])
     killer.start()
     try:
         run = subprocess.run([sys.executable, "-m", "lgr_cli", "eval", *arguments(houses, ray_out),
-                              "--executor", "ray", "--ray-address", cluster.address(), "--ray-retries", "1"],
+                              "--executor", "ray", "--ray-address", cluster.address(), "--ray-retries", "1",
+                              "--ray-batch", "2"],
                              env=env, capture_output=True, text=True, timeout=300)
     finally:
         killer.done.set()
         killer.join()
     assert run.returncode == 0, run.stderr[-3000:]
     assert "lgr eval: 100%" in run.stderr and "skipped 1 houses" in run.stderr
-    assert sorted(killer.killed.values()) == sorted([order[2], order[7], order[7]])  # mid-episode, 3 workers
+    assert sorted(killer.killed.values()) == sorted([f"{order[2]} +1", *[f"{order[6]} +1"] * 2, *[order[6]] * 2])
 
     results = json.loads((ray_out / "results.json").read_text())
-    assert results["meta"]["ray"]["nodes"] == 2 and results["meta"]["ray"]["episodes_given_up"] == 1
+    assert results["meta"]["ray"] | {"address": None} == {
+        "address": None, "nodes": 2, "cpus": 2.0, "houses_shipped": 3, "batch": 2, "batches_split": 1,
+        "episodes_given_up": 1, "episodes_timed_out": 0}
     given_up = [e for e in results["episodes"] if e["error"]]
-    assert [f"{e['episode']}-{e['policy']}" for e in given_up] == [order[7]]
+    assert [f"{e['episode']}-{e['policy']}" for e in given_up] == [order[6]]
     assert given_up[0]["stop_reason"] == "error" and "Ray gave up" in given_up[0]["error"]
     journal = [json.loads(line) for line in (ray_out / "episodes.jsonl").read_text().splitlines()]
     assert len(journal) == 12  # written by the driver as the results came
 
     # The local results with that one episode given up the same way: equal in every other respect.
     expected_records = [EpisodeRecord(**e) for e in local["episodes"]]
-    expected_records[7] = EpisodeRecord(**given_up[0])
+    expected_records[6] = EpisodeRecord(**given_up[0])
     expected = write_results(tmp_path / "expected", sort_records(expected_records, ["nearest", "random"]),
                              local["meta"])
     assert comparable(results) == comparable(json.loads(json.dumps(expected)))
@@ -232,11 +239,33 @@ def test_a_task_without_a_result_is_cancelled_and_recorded(cluster, env) -> None
     task = EpisodeTask(spec, house, "random", 0)
     report = ray_executor.connect(cluster.address(), 1)
     try:
-        def submit(task):
-            return ray_executor._episode.options(resources={"no-such-node": 1}).remote(task, [ray.put({})])
+        def submit(batch):
+            return ray_executor._episodes.options(resources={"no-such-node": 1}).remote(batch, [ray.put({})])
 
-        records = list(ray_executor.run_tasks([task], submit, report, task_timeout_s=1.0, poll_s=0.2))
+        records = list(ray_executor.run_tasks([[task, task]], submit, report, task_timeout_s=1.0, poll_s=0.2))
     finally:
         ray.shutdown()
-    assert [r.stop_reason for r in records] == ["error"] and "within 1 s" in records[0].error
-    assert report.episodes_timed_out == 1 and report.nodes == 2
+    assert [r.stop_reason for r in records] == ["error", "error"] and "within 1 s" in records[0].error
+    assert (report.batches_split, report.episodes_timed_out, report.nodes) == (1, 2, 2)
+
+
+def test_batches_hold_episodes_of_one_house_in_task_order() -> None:
+    from lgr_common.messages import EpisodeSpec, HouseRef, RobotPose
+
+    from lgr_cli.evaluation.ray_executor import batch_size, batches
+    from lgr_cli.evaluation.runner import EpisodeTask
+
+    def task(house: str, index: int, policy: str) -> EpisodeTask:
+        spec = EpisodeSpec(house_id=house, index=index, episode_id=f"{house}-e{index}", start=RobotPose(x=1, z=1),
+                           target="bed", target_type="Bed", shortest_path_m=4.0)
+        return EpisodeTask(spec, HouseRef(house_id=house, path=f"/{house}.json"), policy, 0)
+
+    tasks = [task(h, i, p) for i in range(3) for h in ("a", "b") for p in ("nearest", "random")]
+    names = [[t.episode_id for t in b] for b in batches(tasks, 4)]
+    assert names == [["a-e0-nearest", "a-e0-random", "a-e1-nearest", "a-e1-random"],
+                     ["b-e0-nearest", "b-e0-random", "b-e1-nearest", "b-e1-random"],
+                     ["a-e2-nearest", "a-e2-random"], ["b-e2-nearest", "b-e2-random"]]
+    assert [len(b) for b in batches(tasks, 1)] == [1] * 12
+    many = [task(f"h{n}", i, p) for i in range(3) for n in range(100) for p in ("nearest", "random")]
+    assert batch_size(tasks, 2) == 1 and batch_size(tasks, 1) == 3  # 4 tasks per CPU at least
+    assert batch_size(many, 8) == 6 and batch_size(many, 64) == 2  # at most a whole house

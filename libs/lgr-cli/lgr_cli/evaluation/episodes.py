@@ -89,6 +89,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--ray-task-timeout", type=float, default=1800.0, metavar="S",
                         help="--executor ray: an episode with no result S seconds after submission is "
                              "cancelled and recorded as an error (default 1800)")
+    parser.add_argument("--ray-batch", type=int, default=0, metavar="N",
+                        help="--executor ray: episodes of one house per Ray task (default 0: auto, whole "
+                             "houses when there are many)")
     parser.add_argument("--pictures", type=int, default=2, help="episodes per house and policy drawn as PNG")
     parser.add_argument("--max-viewpoints", type=int, default=40)
     parser.add_argument("--max-distance", type=float, default=200.0, help="metres")
@@ -167,8 +170,8 @@ def _check_executor(parser: argparse.ArgumentParser, args: argparse.Namespace) -
         parser.error("--executor ray runs --mode inprocess episodes (the services scale by their own workers)")
     if args.rerun is not None or args.record is not None:
         parser.error("--rerun and --record need --executor local")
-    if args.ray_retries < 0 or args.ray_task_timeout <= 0:
-        parser.error("--ray-retries must be >= 0 and --ray-task-timeout > 0")
+    if args.ray_retries < 0 or args.ray_task_timeout <= 0 or args.ray_batch < 0:
+        parser.error("--ray-retries and --ray-batch must be >= 0 and --ray-task-timeout > 0")
     try:
         import ray  # noqa: F401
     except ImportError:

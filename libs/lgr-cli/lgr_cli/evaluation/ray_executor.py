@@ -1,10 +1,12 @@
 """`lgr eval --executor ray [--ray-address ADDR]`: the episodes of `--mode inprocess` as Ray tasks,
 for runs of thousands of houses on a cluster (`pip install 'lgr-cli[ray]'`; imported only then).
 
-- **One episode, one task**, running the same in-process stack as `--executor local`
-  (`InProcessRobot` and `run_task`, one robot per Ray worker process, kept for the next task), so
-  the metrics are those of a local run for the same seed: every seed comes from the episode,
-  never from the worker, the node or the order.
+- **A batch of episodes of one house per task** (`--ray-batch N`; auto: one episode per task in
+  a small run, whole houses when there are many, so a worker loads a house once for all its
+  episodes), running the same in-process stack as `--executor local` (`InProcessRobot` and
+  `run_task`, one robot per Ray worker process, kept for the next task), so the metrics are
+  those of a local run for the same seed: every seed comes from the episode, never from the
+  worker, the node, the batch or the order.
 - **Houses go through the object store**: the driver reads each house JSON once and `ray.put`s
   it; a task carries the reference, so a node fetches a house once (then every worker on it
   maps the node's copy) and a worker keeps the last houses it parsed. Nodes need no shared disk.
@@ -15,11 +17,13 @@ for runs of thousands of houses on a cluster (`pip install 'lgr-cli[ray]'`; impo
   with the local pool, and draws the progress bar with the running SPL. Pictures are drawn by
   the worker and sent back as PNG bytes, written by the driver.
 - **Failures**: a task whose worker process or node dies is retried by Ray
-  (`--ray-retries`, default 3); one that keeps dying, or whose result is lost, is recorded as
-  that episode's error (`stop_reason: error`, Ray's message) and the run goes on. A task with no
-  result `--ray-task-timeout` seconds after it was submitted is cancelled (its worker killed) and
-  recorded the same way, so a wedged task or a cluster that lost every node never hangs the run.
-  An exception inside an episode is its error, as in the local pool (not retried).
+  (`--ray-retries`, default 3). A batch that keeps dying is split: its episodes run again one
+  per task, so only an episode that keeps dying alone is recorded as an error (`stop_reason:
+  error`, Ray's message), never its batch mates, and the run goes on. A task with no result
+  `--ray-task-timeout` seconds per episode after it was submitted is cancelled (its worker
+  killed) and split or recorded the same way, so a wedged task or a cluster that lost every node
+  never hangs the run. An exception inside an episode is its error, as in the local pool (not
+  retried).
 - **Backpressure**: at most twice the cluster's CPUs tasks are in flight (re-read every 30 s, so
   nodes that join are used), so 10,000 houses × N episodes never sit in the driver as futures.
 - **Settings**: the driver's `LGR_*` variables (and the Hugging Face offline switches) are sent
@@ -38,7 +42,7 @@ import logging
 import os
 import tempfile
 import time
-from collections import OrderedDict, deque
+from collections import Counter, OrderedDict, deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,6 +74,9 @@ class RayReport:
     nodes: int = 0
     cpus: float = 0.0
     houses_shipped: int = 0
+    batch: int = 1
+    """Episodes per Ray task (`--ray-batch`)."""
+    batches_split: int = 0
     episodes_given_up: int = 0
     episodes_timed_out: int = 0
 
@@ -151,14 +158,21 @@ def _prepare(house_id: str, file: str, box: list, count: int, seed: int, check: 
 
 
 @ray.remote(num_cpus=1)
-def _episode(task: EpisodeTask, box: list) -> tuple[EpisodeRecord, bytes | None]:
-    """One episode on this worker's robot; the record and the picture's PNG bytes (if drawn)."""
+def _episodes(batch: list[EpisodeTask], box: list) -> list[tuple[EpisodeRecord, bytes | None]]:
+    """Episodes of one house, one after the other on this worker's robot: per episode the record
+    and the picture's PNG bytes (if drawn)."""
     from lgr_cli.evaluation.inprocess import InProcessRobot
 
     _Worker.start()
     if _Worker.robot is None:
         _Worker.robot = InProcessRobot(f"ray{os.getpid()}")
-    task = dataclasses.replace(task, house=HouseRef(house_id=task.house.house_id, house=_Worker.house(box)))
+    house = _Worker.house(box)
+    return [_episode(dataclasses.replace(task, house=HouseRef(house_id=task.house.house_id, house=house)))
+            for task in batch]
+
+
+def _episode(task: EpisodeTask) -> tuple[EpisodeRecord, bytes | None]:
+    """One episode as the local pool's worker runs it; its picture drawn into a file of its own."""
     with tempfile.TemporaryDirectory(prefix="lgr-eval-ray-") as tmp:
         picture = Path(tmp) / "picture.png"
         if task.picture is not None:
@@ -209,56 +223,96 @@ def sample(paths: list[Path], refs: dict[str, ray.ObjectRef], count: int, seed: 
     return episodes, skipped
 
 
-def run_tasks(tasks: list[EpisodeTask], submit: Callable[[EpisodeTask], ray.ObjectRef], report: RayReport,
+Batch = list[EpisodeTask]
+"""Episodes of one house run by one Ray task, one after the other (one house load for all)."""
+
+
+def batches(tasks: list[EpisodeTask], size: int) -> list[Batch]:
+    """The tasks in batches of at most `size`, each of one house, in the order of their first
+    task (so an episode-major task list stays episode-major, batch by batch)."""
+    out: list[Batch] = []
+    open_: dict[str, Batch] = {}
+    for task in tasks:
+        batch = open_.get(task.spec.house_id)
+        if batch is None or len(batch) >= size:
+            batch = open_[task.spec.house_id] = []
+            out.append(batch)
+        batch.append(task)
+    return out
+
+
+def batch_size(tasks: list[EpisodeTask], cpus: float) -> int:
+    """`--ray-batch 0` (auto): as many episodes of a house per task as leaves at least 4 tasks per
+    CPU, at most all of a house's (1 for a small run; whole houses for 10,000 of them)."""
+    per_house = max(Counter(t.spec.house_id for t in tasks).values(), default=1)
+    return max(1, min(per_house, len(tasks) // max(1, 4 * int(cpus))))
+
+
+def run_tasks(units: list[Batch], submit: Callable[[Batch], ray.ObjectRef], report: RayReport,
               task_timeout_s: float = TASK_TIMEOUT_S, poll_s: float = 1.0) -> Iterator[EpisodeRecord]:
-    """Submit tasks (at most twice the cluster's CPUs in flight) and yield one record per task, in
-    completion order; `submit(task)` returns the reference of `(record, picture bytes)`."""
-    queue = deque(tasks)
-    flight: dict[ray.ObjectRef, tuple[EpisodeTask, float]] = {}
+    """Submit the batches (at most twice the cluster's CPUs in flight) and yield one record per
+    episode, in completion order; `submit(batch)` returns the reference of its list of
+    `(record, picture bytes)`. A batch of several episodes that Ray gives up on, or that times
+    out, is split: each of its episodes runs again alone, so only the one that keeps killing its
+    worker is recorded as an error."""
+    queue = deque(units)
+    flight: dict[ray.ObjectRef, tuple[Batch, float]] = {}
     window, checked = _window(), time.monotonic()
     while queue or flight:
         if time.monotonic() - checked > RESOURCES_EVERY_S:
             window, checked = _window(), time.monotonic()
         while queue and len(flight) < window:
-            task = queue.popleft()
-            flight[submit(task)] = (task, time.monotonic())
+            batch = queue.popleft()
+            flight[submit(batch)] = (batch, time.monotonic())
         ready, _ = ray.wait(list(flight), num_returns=1, timeout=poll_s)
         for ref in ready:
-            task, _ = flight.pop(ref)
+            batch, _ = flight.pop(ref)
             try:
-                record, picture = ray.get(ref)
+                results = ray.get(ref)
             except RayError as exc:
+                if len(batch) > 1:
+                    report.batches_split += 1
+                    log.warning("batch %s given up by Ray (%s): its %d episodes run again one by one",
+                                task_name(batch), _brief(exc), len(batch))
+                    queue.extendleft([task] for task in reversed(batch))
+                    continue
                 report.episodes_given_up += 1
-                log.warning("episode %s given up by Ray: %s", task.episode_id, _brief(exc))
-                record = EpisodeRecord.failed(task, f"Ray gave up on this episode: {_brief(exc)}")
-            else:
+                log.warning("episode %s given up by Ray: %s", batch[0].episode_id, _brief(exc))
+                results = [(EpisodeRecord.failed(batch[0], f"Ray gave up on this episode: {_brief(exc)}"), None)]
+            for task, (record, picture) in zip(batch, results):
                 if picture is not None and task.picture is not None:
                     Path(task.picture).parent.mkdir(parents=True, exist_ok=True)
                     Path(task.picture).write_bytes(picture)
-            yield record
+                yield record
         now = time.monotonic()
-        for ref, (task, submitted) in list(flight.items()):
-            if now - submitted > task_timeout_s:
-                del flight[ref]
-                ray.cancel(ref, force=True)
-                report.episodes_timed_out += 1
-                log.warning("episode %s: no result %.0f s after it was submitted; cancelled", task.episode_id,
-                            now - submitted)
-                yield EpisodeRecord.failed(task, f"no result from the cluster within {task_timeout_s:g} s "
-                                                 f"(cancelled)")
+        for ref, (batch, submitted) in list(flight.items()):
+            limit = task_timeout_s * len(batch)
+            if now - submitted <= limit:
+                continue
+            del flight[ref]
+            ray.cancel(ref, force=True)
+            log.warning("%s: no result %.0f s after it was submitted; cancelled", task_name(batch), now - submitted)
+            if len(batch) > 1:
+                report.batches_split += 1
+                queue.extendleft([task] for task in reversed(batch))
+                continue
+            report.episodes_timed_out += 1
+            yield EpisodeRecord.failed(batch[0], f"no result from the cluster within {limit:g} s (cancelled)")
 
 
-def submitter(refs: dict[str, ray.ObjectRef], retries: int = RETRIES) -> Callable[[EpisodeTask], ray.ObjectRef]:
-    """`submit(task)` for `run_tasks`: the episode as a named task with its house's reference."""
-    def submit(task: EpisodeTask) -> ray.ObjectRef:
-        return _episode.options(max_retries=retries, name=task_name(task)).remote(task, [refs[task.spec.house_id]])
+def submitter(refs: dict[str, ray.ObjectRef], retries: int = RETRIES) -> Callable[[Batch], ray.ObjectRef]:
+    """`submit(batch)` for `run_tasks`: the batch as a named task with its house's reference."""
+    def submit(batch: Batch) -> ray.ObjectRef:
+        return _episodes.options(max_retries=retries, name=task_name(batch)).remote(
+            batch, [refs[batch[0].spec.house_id]])
     return submit
 
 
-def task_name(task: EpisodeTask) -> str:
+def task_name(batch: Batch) -> str:
     """The Ray task's name, which is its worker's process title while it runs (`ray::lgr-episode
-    ID` in `ps`, `top`, Ray's state API): which episode each worker is on."""
-    return f"lgr-episode {task.episode_id}"
+    ID [+N]` in `ps`, `top`, Ray's state API): the first episode and how many more follow."""
+    more = f" +{len(batch) - 1}" if len(batch) > 1 else ""
+    return f"lgr-episode {batch[0].episode_id}{more}"
 
 
 def _window() -> int:
@@ -283,7 +337,9 @@ async def run_on_ray(args, progress) -> dict:
         args.house = [p for p in args.house if p.stem in specs]
         episodes = {p.stem: (house_ref(p, inline=False), specs[p.stem]) for p in args.house}
         tasks = progress.start(make_tasks(args, episodes))
-        for record in run_tasks(tasks, submitter(refs, args.ray_retries), report, args.ray_task_timeout):
+        report.batch = args.ray_batch or batch_size(tasks, report.cpus)
+        for record in run_tasks(batches(tasks, report.batch), submitter(refs, args.ray_retries), report,
+                                args.ray_task_timeout):
             progress.update(record)
     finally:
         ray.shutdown()
