@@ -3,7 +3,8 @@ Ray's overhead on this machine (goal <= 1.2x the local pool's time per episode).
 
 2 houses x 3 episodes x 2 policies (`random,lgr-fused`, the default embedding ranker), the tiny
 renderer without meshes; each executor runs them on 2 worker processes (Ray: a private instance
-with 2 CPUs, started by this benchmark). Two numbers per executor:
+with 2 CPUs, started by this benchmark, one episode per task: its worst case). Two numbers per
+executor:
 
 - steady: seconds per episode between the completions of the first two episodes and of the last
   (worker start-up, which a 10,000-house run pays once per worker, left out);
@@ -59,7 +60,8 @@ def on_ray(tasks) -> tuple[dict, list[float], float, dict]:
     report = ray_executor.connect(None, JOBS)
     try:
         refs = ray_executor.ship_houses(HOUSES, report)
-        records, times = timed(ray_executor.run_tasks(tasks, ray_executor.submitter(refs), report))
+        records, times = timed(ray_executor.run_tasks(ray_executor.batches(tasks, 1), ray_executor.submitter(refs),
+                                                      report))
     finally:
         ray.shutdown()
     return records, times, started, report.to_json()

@@ -265,6 +265,8 @@ def run_tasks(units: list[Batch], submit: Callable[[Batch], ray.ObjectRef], repo
             batch = queue.popleft()
             flight[submit(batch)] = (batch, time.monotonic())
         ready, _ = ray.wait(list(flight), num_returns=1, timeout=poll_s)
+        if ready and len(flight) > 1:  # and every other one already done
+            ready, _ = ray.wait(list(flight), num_returns=len(flight), timeout=0)
         for ref in ready:
             batch, _ = flight.pop(ref)
             try:
