@@ -14,8 +14,10 @@ Success is Habitat's: the robot's own stop within 1.0 m of an instance (DESIGN Â
 Episodes come from the simulator's sampler (seeded, geodesic start-target distance >= 3 m), the
 same set for every policy. Each is: reset the simulator, let the navigator drive, judge with the
 simulator's ground truth. `--mode inprocess` wires the five cores in this process (J worker
-processes with `--jobs J`); `--mode services` drives the running services (`lgr up`) with J robots
-at once. Both give the same metrics for the same seed (wall time aside).
+processes with `--jobs J`, or Ray tasks on a cluster with `--executor ray`: `ray_executor.py`);
+`--mode services` drives the running services (`lgr up`) with J robots at once. All give the
+same metrics for the same seed (wall time aside). `--houses-from DIR|GLOB` adds a folder of
+house JSONs, skipping those that fail `lgr house check` (`houses.py`).
 """
 
 from __future__ import annotations
