@@ -269,3 +269,15 @@ def test_batches_hold_episodes_of_one_house_in_task_order() -> None:
     many = [task(f"h{n}", i, p) for i in range(3) for n in range(100) for p in ("nearest", "random")]
     assert batch_size(tasks, 2) == 1 and batch_size(tasks, 1) == 3  # 4 tasks per CPU at least
     assert batch_size(many, 8) == 6 and batch_size(many, 64) == 2  # at most a whole house
+
+
+def test_an_address_where_no_cluster_listens_is_refused_at_once() -> None:
+    """Ray itself would wait for the missing cluster without end."""
+    from lgr_common.errors import LgrError
+
+    from lgr_cli.evaluation import ray_executor
+
+    port = free_port()
+    with pytest.raises(LgrError, match=f"no Ray cluster at 127.0.0.1:{port}: Connection refused"):
+        ray_executor.connect(f"127.0.0.1:{port}", 1)
+    assert not ray.is_initialized()

@@ -40,6 +40,7 @@ import asyncio
 import dataclasses
 import logging
 import os
+import socket
 import tempfile
 import time
 from collections import Counter, OrderedDict, deque
@@ -50,7 +51,7 @@ from pathlib import Path
 import ray
 from ray.exceptions import RayError
 
-from lgr_common.errors import from_info
+from lgr_common.errors import LgrError
 from lgr_common.messages import EpisodeSpec, EpisodesQuery, HouseRef
 
 from lgr_cli.evaluation.runner import EpisodeRecord, EpisodeTask, run_task
@@ -93,14 +94,34 @@ def connect(address: str | None, cpus: int) -> RayReport:
     """Join the cluster at `address` (or RAY_ADDRESS), else start a private one with `cpus` CPUs."""
     options = dict(runtime_env={"env_vars": worker_env()}, logging_level=logging.WARNING,
                    log_to_driver=True, configure_logging=True)
-    if address is None and not os.environ.get("RAY_ADDRESS"):
-        # "local": a new instance, even where `ray start` left a cluster (or its address file) here.
-        ray.init(address="local", num_cpus=cpus, include_dashboard=False, **options)
-    else:
-        ray.init(address=address, **options)
+    where = address or os.environ.get("RAY_ADDRESS")
+    if where is not None:
+        _listening(where)
+    try:
+        if where is None:
+            # "local": a new instance, even where `ray start` left a cluster (or its address file) here.
+            ray.init(address="local", num_cpus=cpus, include_dashboard=False, **options)
+        else:
+            ray.init(address=where, **options)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise LgrError(f"cannot {'join the Ray cluster at ' + where if where else 'start Ray'}: "
+                       f"{_brief(exc)}") from exc
     nodes = [n for n in ray.nodes() if n.get("Alive")]
-    return RayReport(address=address or os.environ.get("RAY_ADDRESS"), nodes=len(nodes),
+    return RayReport(address=where, nodes=len(nodes),
                      cpus=float(ray.cluster_resources().get("CPU", 0.0)))
+
+
+def _listening(address: str, timeout_s: float = 10.0) -> None:
+    """Ray waits for a GCS that is not there without end: refuse at once an address HOST:PORT
+    where nothing listens (other forms, `auto` or `ray://…`, go to Ray as they are)."""
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit() or "/" in host:
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise LgrError(f"no Ray cluster at {address}: {exc.strerror or exc} (start one with "
+                       f"`ray start --head --port {port}`)") from None
 
 
 # -- on the workers -----------------------------------------------------------------------------
@@ -214,9 +235,7 @@ def sample(paths: list[Path], refs: dict[str, ray.ObjectRef], count: int, seed: 
             episodes[path.stem] = specs
             continue
         if path not in checked:
-            if isinstance(problem, str):
-                raise RuntimeError(f"house {path}: {problem}")
-            raise from_info(problem)
+            raise LgrError(f"house {path}: {problem if isinstance(problem, str) else problem.message}")
         why = problem if isinstance(problem, str) else f"episode sampling: {problem.message}"
         log.warning("skipping house %s: %s", path, why)
         skipped.append({"house": str(path), "problem": why})
