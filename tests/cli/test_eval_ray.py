@@ -197,7 +197,7 @@ def test_ray_run_with_killed_workers_gives_the_local_results(cluster, houses, tm
         run = subprocess.run([sys.executable, "-m", "lgr_cli", "eval", *arguments(houses, ray_out),
                               "--executor", "ray", "--ray-address", cluster.address(), "--ray-retries", "1",
                               "--ray-batch", "2"],
-                             env=env, capture_output=True, text=True, timeout=300)
+                             env=env, capture_output=True, text=True, timeout=240)
     finally:
         killer.done.set()
         killer.join()
