@@ -59,6 +59,8 @@ def test_houses_from_adds_to_house_and_refuses_two_houses_with_one_id(folder, tm
     with pytest.raises(SystemExit):
         parse_args(["--house", str(GOOD), "--houses-from", str(twin), "--out", str(tmp_path / "o")])
     assert "two houses with the id 'procthor_kitchen_living_mq8'" in capsys.readouterr().err
+    again = parse_args(["--house", str(GOOD), "--house", str(GOOD.resolve()), "--out", str(tmp_path / "o")])
+    assert again.house == [GOOD]
     with pytest.raises(SystemExit):
         parse_args(["--houses-from", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")])
     assert "no house JSON there" in capsys.readouterr().err

@@ -155,11 +155,19 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     for house in args.house:
         if not house.is_file():
             parser.error(f"no such house file: {house}")
-    args.house = list(dict.fromkeys(args.house))
+    unique: dict[Path, Path] = {}  # one house given twice (a set's and --house) runs once
+    for house in args.house:
+        unique.setdefault(house.resolve(), house)
+    args.house = list(unique.values())
     stems: dict[str, Path] = {}
     for house in args.house:
         if stems.setdefault(house.stem, house) != house:
             parser.error(f"two houses with the id {house.stem!r}: {stems[house.stem]} and {house}")
+    if args.houses_from and args.mode == "services":
+        try:
+            import lgr_simulator  # noqa: F401  (`lgr house check` runs here)
+        except ImportError:
+            parser.error("--houses-from checks the houses with the simulator package: pip install lgr-simulator")
     return args
 
 
