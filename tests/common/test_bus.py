@@ -1,11 +1,12 @@
-"""The Zenoh adapter over real Zenoh peers on loopback."""
+"""The bus over both transports: real Zenoh peers on loopback ports, and the in-memory
+LoopbackBus. Every case runs on each, so framing, validation and counting are the same path."""
 
 import asyncio
 
 import pytest
 
 from lgr_common import keys, wire
-from lgr_common.bus import Bus
+from lgr_common.bus import Bus, Loopback, LoopbackBus
 from lgr_common.errors import EpisodeError, ErrorCode, QueryTimeout, RemoteError
 from lgr_common.messages import CaptureCommand, CaptureResult, PoseMessage, RobotPose
 
@@ -14,10 +15,14 @@ def pose(x: float, robot: str = "r1") -> PoseMessage:
     return PoseMessage(robot_id=robot, episode_id="e", pose=RobotPose(x=x, z=0.0))
 
 
-@pytest.fixture
-async def pair(mesh):
-    a = Bus.open(mesh.settings("a", members=("b",)))
-    b = Bus.open(mesh.settings("b"))
+@pytest.fixture(params=["zenoh", "loopback"])
+async def pair(request, mesh):
+    if request.param == "zenoh":
+        a = Bus.open(mesh.settings("a", members=("b",)))
+        b = Bus.open(mesh.settings("b"))
+    else:
+        network = Loopback()
+        a, b = LoopbackBus(network), LoopbackBus(network)
     yield a, b
     a.close()
     b.close()
@@ -138,3 +143,22 @@ async def test_query_without_a_queryable_times_out(pair):
     with pytest.raises(QueryTimeout, match="no answer"):
         await a.query(keys.sim("judge", "nobody"), CaptureCommand(episode_id="e", viewpoint=0), CaptureResult,
                       timeout_s=0.5)
+
+
+async def test_loopback_delivers_in_publication_order_to_every_matching_subscriber():
+    network = Loopback()
+    a, b = LoopbackBus(network), LoopbackBus(network)
+    every = b.subscribe(keys.pose(), PoseMessage, latest=False)
+    own = a.subscribe(keys.pose("r2"), PoseMessage, latest=False)  # Zenoh delivers a session's own puts too
+    for i in range(20):
+        a.publish(keys.pose(f"r{1 + i % 2}"), pose(float(i), robot=f"r{1 + i % 2}"))
+    got = [(await every.get()).message.pose.x for _ in range(20)]
+    assert got == [float(i) for i in range(20)]
+    assert [(await own.get()).message.pose.x for _ in range(10)] == [float(i) for i in range(1, 20, 2)]
+    every.close()
+    a.publish(keys.pose("r1"), pose(99.0))
+    assert b.counters.get("bus_received", key_expr=keys.pose()) == 20
+    with pytest.raises(AttributeError, match="no Zenoh session"):
+        a.session
+    a.close()
+    b.close()

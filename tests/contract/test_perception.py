@@ -78,3 +78,38 @@ async def test_perception_publishes_valid_detections_and_survives_bad_views(mesh
         bus.close()
     assert service.returncode == 0, output
     assert "dropped views on lgr/robot-corrupt/views" in output
+
+
+async def test_the_service_main_on_either_bus_answers_views_and_counts_garbage(mesh, buses):
+    """The same `main` the process runs, in-process on Zenoh peers and on the LoopbackBus (no
+    socket): valid views get detections, garbage is dropped and counted on the same path."""
+    from lgr_common.metrics import Counters
+    from lgr_common.service import ServiceContext
+    from lgr_perception.service import main as service_main
+    from lgr_perception.settings import PerceptionSettings
+
+    settings = mesh.settings("perception", PerceptionSettings, members=("test",), perception_noise="perfect")
+    counters = Counters()
+    bus = buses.open(settings, service="perception", counters=counters)
+    ctx = ServiceContext(name="perception", settings=settings, bus=bus, counters=counters, stop=asyncio.Event())
+    await service_main(ctx)
+    client = buses.open(mesh.settings("test"))
+    try:
+        detections = client.subscribe(keys.detections(), DetectionsMessage, latest=False)
+        good = views_message(SCENE, episode_id="contract", viewpoint=1, robot_id="robot-ok", headings=(0.0, 90.0))
+        async with asyncio.timeout(30):
+            while True:  # Zenoh peers need a moment to connect; the loopback answers the first
+                client.publish_bytes(keys.views("robot-garbage"), b"\x00garbage")
+                client.publish(keys.views("robot-ok"), good)
+                try:
+                    received = await asyncio.wait_for(detections.get(), 1.0)
+                    break
+                except TimeoutError:
+                    continue
+        assert received.key == keys.detections("robot-ok")
+        assert received.message.objects(0) == ["chair"] and received.message.objects(1) == ["toilet"]
+        assert counters.get("bus_invalid", key_expr=keys.views()) >= 1
+    finally:
+        client.close()
+        await ctx._close()
+        bus.close()

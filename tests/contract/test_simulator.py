@@ -1,5 +1,6 @@
-"""The simulator service over real Zenoh peers on loopback: what it publishes validates against
-the lgr_common models, it answers every command for every robot id, and it survives garbage."""
+"""The simulator service over real Zenoh peers on loopback and over the in-memory LoopbackBus
+(each in-process case runs on both): what it publishes validates against the lgr_common
+models, it answers every command for every robot id, and it survives garbage."""
 
 from __future__ import annotations
 
@@ -40,14 +41,14 @@ HOUSE = HouseRef(house_id="small", path=str(HOUSES / "procthor_kitchen_living_mq
 
 
 @pytest.fixture
-async def service(mesh, request):
+async def service(mesh, buses, request):
     robots = getattr(request, "param", [])
     settings = mesh.settings("simulator", SimulatorSettings, members=("client",), sim_renderer="tiny", sim_robots=robots)
     counters = Counters()
-    bus = Bus.open(settings, service="simulator", counters=counters)
+    bus = buses.open(settings, service="simulator", counters=counters)
     ctx = ServiceContext(name="simulator", settings=settings, bus=bus, counters=counters, stop=asyncio.Event())
     await service_main(ctx)
-    client = Bus.open(mesh.settings("client"))
+    client = buses.open(mesh.settings("client"))
     yield ctx, client
     client.close()
     await ctx._close()
@@ -115,10 +116,10 @@ async def test_garbage_and_invalid_commands_are_answered_with_errors_and_it_keep
     await start(client, "r1", "ep-1")
     future = asyncio.get_running_loop().create_future()
 
-    def on_reply(reply):
-        client.loop.call_soon_threadsafe(lambda: future.done() or future.set_result(reply.err is not None))
+    def on_reply(ok: bool, payload: bytes) -> None:
+        future.done() or future.set_result(not ok)
 
-    client.session.get(keys.sim("move", "r1"), on_reply, payload=b"\x00garbage", timeout=10)
+    client.transport.get(keys.sim("move", "r1"), b"\x00garbage", 10, on_reply, lambda: None)
     assert await asyncio.wait_for(future, 15)
     with pytest.raises(RemoteError) as caught:
         await ask(client, "capture", "r1", ResetCommand.model_construct(), CaptureResult)

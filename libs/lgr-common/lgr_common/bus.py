@@ -1,9 +1,19 @@
-"""The Zenoh adapter: one session per process, bound to an asyncio loop.
+"""The bus: one validated, framed message layer over a transport.
 
-Zenoh's Python API is synchronous and runs callbacks on its own threads. Every callback here
-only copies the payload and hands it to the loop with `call_soon_threadsafe`; decoding,
-validation and handlers run on the loop. Every message is validated on receipt; one that fails
-is dropped, counted (`bus_invalid`) and logged with its key, and the subscriber keeps going.
+`Bus` is the one place where messages are encoded, decoded, validated and counted; what carries
+the bytes is a `Transport`, and there are two:
+
+- `ZenohTransport`, the one services use: one Zenoh session per process. Zenoh's Python API is
+  synchronous and runs callbacks on its own threads; every callback only copies the payload
+  and hands it to the loop with `call_soon_threadsafe`.
+- `LoopbackTransport`, in memory: the buses of one event loop attached to one `Loopback` see each
+  other, with no socket. Delivery is deterministic FIFO (every publication reaches the matching
+  subscribers in the order they subscribed, on the next turns of the loop); key expressions
+  match as Zenoh's do (Zenoh's own `KeyExpr.intersects`). `LoopbackBus(network)` is a Bus on it.
+
+Either way decoding, validation and handlers run on the loop, and a message that fails
+validation is dropped, counted (`bus_invalid`) and logged with its key, and the subscriber keeps
+going: the same code path for both transports (tests/common/test_bus.py runs every case on each).
 
     bus = Bus.open(settings, service="mapper", counters=counters)   # inside a running loop
     views = bus.subscribe(keys.views(), ViewsMessage)                # newest frame per key
@@ -11,6 +21,9 @@ is dropped, counted (`bus_invalid`) and logged with its key, and the subscriber 
     bus.publish(keys.map_state(robot), map_state)
     bus.queryable(keys.mapper("snapshot"), SnapshotQuery, handler)   # async handler(req, key)
     result = await bus.query(keys.sim("reset", robot), command, ResetResult, timeout_s=30)
+
+    network = Loopback()                                             # in one process, no sockets
+    mapper_bus, navigator_bus = LoopbackBus(network), LoopbackBus(network)
 """
 
 from __future__ import annotations
@@ -21,7 +34,7 @@ import logging
 from collections import OrderedDict, deque
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
-from typing import Generic, TypeVar
+from typing import Generic, Protocol, TypeVar
 
 import zenoh
 
@@ -95,6 +108,188 @@ def _open_beside(settings: LgrSettings, service: str | None, exc: zenoh.ZError) 
                              "five ports are free, or LGR_ZENOH_LISTEN"]) from None
 
 
+# -- transports ----------------------------------------------------------------------------------
+# A transport moves bytes and calls back on the bus's loop; it knows nothing of messages.
+
+Deliver = Callable[[str, bytes], None]
+"""A subscriber's callback: (concrete key, payload), called on the loop."""
+
+
+class Request(Protocol):
+    """One query as its queryable sees it; answered once (`reply` or `reply_err`), then `finish`."""
+
+    key: str
+    payload: bytes
+
+    def reply(self, key: str, payload: bytes) -> None: ...
+    def reply_err(self, payload: bytes) -> None: ...
+    def finish(self) -> None: ...
+
+
+class Transport(Protocol):
+    def put(self, key: str, payload: bytes) -> None: ...
+    def subscribe(self, key_expr: str, deliver: Deliver) -> Callable[[], None]:
+        """Call `deliver` for every publication on `key_expr`; returns the undeclare function."""
+    def queryable(self, key_expr: str, on_request: Callable[[Request], None]) -> Callable[[], None]: ...
+    def get(self, key: str, payload: bytes, timeout_s: float, on_reply: Callable[[bool, bytes], None],
+            on_done: Callable[[], None]) -> None:
+        """Send a query; `on_reply(ok, payload)` per answer, then `on_done()` once it is over."""
+    def close(self) -> None: ...
+
+
+class ZenohTransport:
+    """Bytes over one Zenoh session; Zenoh's threads hand everything to `loop`."""
+
+    def __init__(self, session: zenoh.Session, loop: asyncio.AbstractEventLoop) -> None:
+        self.session, self.loop = session, loop
+        self._publishers: dict[str, zenoh.Publisher] = {}
+
+    def put(self, key: str, payload: bytes) -> None:
+        publisher = self._publishers.get(key)
+        if publisher is None:
+            publisher = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+            self._publishers[key] = publisher
+        publisher.put(payload)
+
+    def subscribe(self, key_expr: str, deliver: Deliver) -> Callable[[], None]:
+        def on_sample(sample: zenoh.Sample) -> None:  # Zenoh thread
+            self.loop.call_soon_threadsafe(deliver, str(sample.key_expr), sample.payload.to_bytes())
+
+        return self.session.declare_subscriber(key_expr, on_sample).undeclare
+
+    def queryable(self, key_expr: str, on_request: Callable[[Request], None]) -> Callable[[], None]:
+        def on_query(query: zenoh.Query) -> None:  # Zenoh thread
+            request = _ZenohRequest(query)
+            self.loop.call_soon_threadsafe(on_request, request)
+
+        return self.session.declare_queryable(key_expr, on_query).undeclare
+
+    def get(self, key: str, payload: bytes, timeout_s: float, on_reply: Callable[[bool, bytes], None],
+            on_done: Callable[[], None]) -> None:
+        def reply(answer: zenoh.Reply) -> None:  # Zenoh thread
+            if answer.ok is not None:
+                self.loop.call_soon_threadsafe(on_reply, True, answer.ok.payload.to_bytes())
+            else:
+                self.loop.call_soon_threadsafe(on_reply, False, answer.err.payload.to_bytes())
+
+        self.session.get(key, zenoh.handlers.Callback(reply, lambda: self.loop.call_soon_threadsafe(on_done)),
+                         payload=payload, timeout=timeout_s, consolidation=zenoh.ConsolidationMode.NONE)
+
+    def close(self) -> None:
+        for publisher in self._publishers.values():
+            publisher.undeclare()
+        self.session.close()
+
+
+class _ZenohRequest:
+    def __init__(self, query: zenoh.Query) -> None:  # Zenoh thread: copy what the loop needs
+        self._query = query
+        self.key = str(query.key_expr)
+        self.payload = query.payload.to_bytes() if query.payload is not None else b""
+
+    def reply(self, key: str, payload: bytes) -> None:
+        self._query.reply(key, payload)
+
+    def reply_err(self, payload: bytes) -> None:
+        self._query.reply_err(payload)
+
+    def finish(self) -> None:
+        self._query.drop()
+
+
+class Loopback:
+    """An in-memory network: the LoopbackTransports attached to it, all on one event loop, see
+    each other's publications and queryables (no socket, no thread)."""
+
+    def __init__(self) -> None:
+        self._subscribers: list[tuple[zenoh.KeyExpr, Deliver]] = []
+        self._queryables: list[tuple[zenoh.KeyExpr, Callable[[Request], None]]] = []
+
+    @staticmethod
+    def _remove(entries: list, entry: tuple) -> Callable[[], None]:
+        def undeclare() -> None:
+            if entry in entries:
+                entries.remove(entry)
+        return undeclare
+
+
+class LoopbackTransport:
+    def __init__(self, network: Loopback, loop: asyncio.AbstractEventLoop) -> None:
+        self.network, self.loop = network, loop
+
+    @property
+    def session(self) -> zenoh.Session:
+        raise AttributeError("a loopback bus has no Zenoh session (taps and recorders need the Zenoh bus)")
+
+    def put(self, key: str, payload: bytes) -> None:
+        concrete = zenoh.KeyExpr(key)
+        for key_expr, deliver in list(self.network._subscribers):
+            if key_expr.intersects(concrete):
+                self.loop.call_soon(deliver, key, payload)
+
+    def subscribe(self, key_expr: str, deliver: Deliver) -> Callable[[], None]:
+        entry = (zenoh.KeyExpr(key_expr), deliver)
+        self.network._subscribers.append(entry)
+        return Loopback._remove(self.network._subscribers, entry)
+
+    def queryable(self, key_expr: str, on_request: Callable[[Request], None]) -> Callable[[], None]:
+        entry = (zenoh.KeyExpr(key_expr), on_request)
+        self.network._queryables.append(entry)
+        return Loopback._remove(self.network._queryables, entry)
+
+    def get(self, key: str, payload: bytes, timeout_s: float, on_reply: Callable[[bool, bytes], None],
+            on_done: Callable[[], None]) -> None:
+        asked = zenoh.KeyExpr(key)
+        targets = [handler for key_expr, handler in self.network._queryables if key_expr.intersects(asked)]
+        if not targets:
+            self.loop.call_soon(on_done)
+            return
+        query = _LoopbackQuery(len(targets), on_reply, on_done)
+        self.loop.call_later(timeout_s, query.expire)
+        for handler in targets:
+            self.loop.call_soon(handler, _LoopbackRequest(key, payload, query))
+
+    def close(self) -> None:
+        pass
+
+
+class _LoopbackQuery:
+    """One outstanding loopback query: done when every queryable has finished, or on timeout."""
+
+    def __init__(self, pending: int, on_reply: Callable[[bool, bytes], None], on_done: Callable[[], None]) -> None:
+        self.pending, self.on_reply, self.on_done, self.over = pending, on_reply, on_done, False
+
+    def answer(self, ok: bool, payload: bytes) -> None:
+        if not self.over:
+            self.on_reply(ok, payload)
+
+    def finished(self) -> None:
+        self.pending -= 1
+        if self.pending == 0:
+            self.expire()
+
+    def expire(self) -> None:
+        if not self.over:
+            self.over = True
+            self.on_done()
+
+
+class _LoopbackRequest:
+    def __init__(self, key: str, payload: bytes, query: _LoopbackQuery) -> None:
+        self.key, self.payload, self._query = key, payload, query
+
+    def reply(self, key: str, payload: bytes) -> None:
+        self._query.answer(True, payload)
+
+    def reply_err(self, payload: bytes) -> None:
+        self._query.answer(False, payload)
+
+    def finish(self) -> None:
+        self._query.finished()
+
+
+# -- the bus -------------------------------------------------------------------------------------
+
 @dataclass(frozen=True)
 class Received(Generic[M]):
     key: str
@@ -114,17 +309,12 @@ class Subscription(Generic[M]):
 
     def __init__(self, bus: Bus, key_expr: str, model: type[M], latest: bool, capacity: int) -> None:
         self.key_expr, self.model, self.latest = key_expr, model, latest
-        self._bus = bus
         self._counters = bus.counters
         self._pending: OrderedDict[str, bytes] = OrderedDict()
         self._queue: deque[tuple[str, bytes]] = deque(maxlen=capacity)
         self._ready = asyncio.Event()
         self._closed = False
-        self._subscriber = bus.session.declare_subscriber(key_expr, self._on_sample)
-
-    def _on_sample(self, sample: zenoh.Sample) -> None:  # Zenoh thread
-        key, payload = str(sample.key_expr), sample.payload.to_bytes()
-        self._bus.loop.call_soon_threadsafe(self._push, key, payload)
+        self._undeclare = bus.transport.subscribe(key_expr, self._push)
 
     def _push(self, key: str, payload: bytes) -> None:
         if self._closed:
@@ -193,45 +383,47 @@ class Subscription(Generic[M]):
             self._closed = True
             self._ready.set()
             try:
-                self._subscriber.undeclare()
+                self._undeclare()
             except Exception:  # the session may already be closed
                 pass
 
 
 class Bus:
-    def __init__(self, session: zenoh.Session, loop: asyncio.AbstractEventLoop, counters: Counters | None = None) -> None:
-        self.session = session
+    """Typed, validated, counted messaging over a `Transport` (module docstring)."""
+
+    def __init__(self, transport: Transport, loop: asyncio.AbstractEventLoop, counters: Counters | None = None) -> None:
+        self.transport = transport
         self.loop = loop
         self.counters = counters or Counters()
-        self._publishers: dict[str, zenoh.Publisher] = {}
         self._subscriptions: list[Subscription] = []
-        self._queryables: list[zenoh.Queryable] = []
+        self._undeclare: list[Callable[[], None]] = []
         self._tasks: set[asyncio.Task] = set()
         self._closed = False
 
     @classmethod
     def open(cls, settings: LgrSettings, service: str | None = None, counters: Counters | None = None,
              mode: str | None = None) -> Bus:
-        """Open a session from settings (`mode` overrides `LGR_ZENOH_MODE`, for `lgr router`);
-        call from inside the running loop.
+        """Open a Zenoh session from settings (`mode` overrides `LGR_ZENOH_MODE`, for `lgr
+        router`); call from inside the running loop.
 
         A service's default local port already taken (a second ranker API on this host) is not an
         error: it listens on a free port and connects to all five local ports, and Zenoh's gossip
         tells the other peers where it is. An explicit `LGR_ZENOH_LISTEN` that cannot be bound
         raises SettingsError."""
-        session = open_session(settings, service, mode)
-        return cls(session, asyncio.get_running_loop(), counters)
+        loop = asyncio.get_running_loop()
+        return cls(ZenohTransport(open_session(settings, service, mode), loop), loop, counters)
+
+    @property
+    def session(self) -> zenoh.Session:
+        """The Zenoh session, for Zenoh-only tools (taps, recorders, the router's admin space)."""
+        return self.transport.session  # type: ignore[attr-defined]
 
     # -- publish -------------------------------------------------------------------------------
     def publish(self, key: str, message: Message) -> None:
         self.publish_bytes(key, wire.encode(message))
 
     def publish_bytes(self, key: str, payload: bytes) -> None:
-        publisher = self._publishers.get(key)
-        if publisher is None:
-            publisher = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
-            self._publishers[key] = publisher
-        publisher.put(payload)
+        self.transport.put(key, payload)
         self.counters.inc("bus_published", key=key)
 
     # -- subscribe -----------------------------------------------------------------------------
@@ -245,70 +437,54 @@ class Bus:
         """Answer queries on `key_expr` with `await handler(request, key)`. An invalid request
         or a failing handler is answered with an ErrorInfo (never left hanging)."""
 
-        def on_query(query: zenoh.Query) -> None:  # Zenoh thread
-            payload = query.payload.to_bytes() if query.payload is not None else b""
-            self.loop.call_soon_threadsafe(self._spawn, self._answer(query, key_expr, model, handler, payload))
+        def on_request(request: Request) -> None:  # on the loop
+            self._spawn(self._answer(request, key_expr, model, handler))
 
-        self._queryables.append(self.session.declare_queryable(key_expr, on_query))
+        self._undeclare.append(self.transport.queryable(key_expr, on_request))
 
     def _spawn(self, coroutine: Awaitable[None]) -> None:
         task = asyncio.ensure_future(coroutine)
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
 
-    async def _answer(self, query: zenoh.Query, key_expr: str, model: type[M],
-                      handler: Callable[[M, str], Awaitable[Message]], payload: bytes) -> None:
-        key = str(query.key_expr)
+    async def _answer(self, request: Request, key_expr: str, model: type[M],
+                      handler: Callable[[M, str], Awaitable[Message]]) -> None:
+        key = request.key
         try:
             try:
-                request = wire.decode(model, payload)
+                message = wire.decode(model, request.payload)
             except ContractError as exc:
                 self.counters.inc("bus_invalid", key_expr=key_expr)
                 log.warning("rejected invalid query on %s: %s", key, exc)
-                query.reply_err(exc.info().model_dump_json().encode())
+                request.reply_err(exc.info().model_dump_json().encode())
                 return
             self.counters.inc("bus_queries", key_expr=key_expr)
             try:
-                response = await handler(request, key)
+                response = await handler(message, key)
             except LgrError as exc:
                 self.counters.inc("bus_query_errors", key_expr=key_expr)
-                query.reply_err(exc.info().model_dump_json().encode())
+                request.reply_err(exc.info().model_dump_json().encode())
             except Exception as exc:
                 self.counters.inc("bus_query_errors", key_expr=key_expr)
                 log.exception("query handler failed on %s", key)
                 info = ErrorInfo(code=ErrorCode.INTERNAL, message=f"{type(exc).__name__}: {exc}")
-                query.reply_err(info.model_dump_json().encode())
+                request.reply_err(info.model_dump_json().encode())
             else:
-                query.reply(key, wire.encode(response))
+                request.reply(key, wire.encode(response))
         finally:
-            query.drop()
+            request.finish()
 
     async def query(self, key: str, request: Message, response_model: type[R], timeout_s: float = 5.0) -> R:
         """Send `request` to the queryable on `key`; the first answer wins. Raises QueryTimeout
         when nobody answers in time, RemoteError when the peer answers with an error."""
         future: asyncio.Future = self.loop.create_future()
 
-        def settle(result: tuple[str, bytes]) -> None:
+        def settle(kind: str, payload: bytes) -> None:
             if not future.done():
-                future.set_result(result)
+                future.set_result((kind, payload))
 
-        def on_reply(reply: zenoh.Reply) -> None:  # Zenoh thread
-            if reply.ok is not None:
-                result = ("ok", reply.ok.payload.to_bytes())
-            else:
-                result = ("err", reply.err.payload.to_bytes())
-            self.loop.call_soon_threadsafe(settle, result)
-
-        def on_done() -> None:  # Zenoh thread: the query finished
-            self.loop.call_soon_threadsafe(settle, ("none", b""))
-
-        self.session.get(
-            key,
-            zenoh.handlers.Callback(on_reply, on_done),
-            payload=wire.encode(request),
-            timeout=timeout_s,
-            consolidation=zenoh.ConsolidationMode.NONE,
-        )
+        self.transport.get(key, wire.encode(request), timeout_s,
+                           lambda ok, payload: settle("ok" if ok else "err", payload), lambda: settle("none", b""))
         try:
             kind, payload = await asyncio.wait_for(future, timeout_s + 1.0)
         except asyncio.TimeoutError:
@@ -332,14 +508,22 @@ class Bus:
             subscription.close()
         for task in list(self._tasks):
             task.cancel()
-        for queryable in self._queryables:
-            queryable.undeclare()
-        for publisher in self._publishers.values():
-            publisher.undeclare()
-        self.session.close()
+        for undeclare in self._undeclare:
+            undeclare()
+        self.transport.close()
 
     async def __aenter__(self) -> Bus:
         return self
 
     async def __aexit__(self, *exc: object) -> None:
         self.close()
+
+
+class LoopbackBus(Bus):
+    """A Bus on an in-memory `Loopback` network (module docstring); call inside the running loop.
+    Buses given the same network talk to each other; each has its own counters, as a service's
+    Zenoh bus does."""
+
+    def __init__(self, network: Loopback, counters: Counters | None = None) -> None:
+        loop = asyncio.get_running_loop()
+        super().__init__(LoopbackTransport(network, loop), loop, counters)
