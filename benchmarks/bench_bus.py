@@ -6,7 +6,9 @@ case for compression).
 
 Sender and receiver are separate processes on loopback; both stamp CLOCK_MONOTONIC (shared by
 all processes of the machine), and the receiver sends its stamp back, so the latency is truly
-one way. Target: adapter under 1.5x the bare transport.
+one way. Target: adapter under 1.5x the bare transport. The same adapter path on the in-memory
+LoopbackBus (`bus.views_loopback_latency.*`, no transport at all) is the floor: what encoding,
+validation and the hand-over to asyncio cost by themselves.
 
 The cost of the secure mode: the same adapter measure with both peers on `tls/` endpoints, each
 presenting a certificate of a `lgr certs` deployment (mutual TLS), against the adapter on plain
@@ -36,7 +38,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import emit, log  # noqa: E402
 from lgr_common import keys, wire  # noqa: E402
-from lgr_common.bus import Bus, zenoh_config  # noqa: E402
+from lgr_common.bus import Bus, Loopback, LoopbackBus, ZenohTransport, zenoh_config  # noqa: E402
 from lgr_common.messages import ViewsMessage  # noqa: E402
 from lgr_common.settings import LgrSettings  # noqa: E402
 from tests.common.factories import views_message  # noqa: E402
@@ -48,7 +50,7 @@ ROUNDS = 40
 RECEIVER = """
 import asyncio, struct, sys, time, zenoh, json
 from lgr_common import keys
-from lgr_common.bus import Bus, zenoh_config
+from lgr_common.bus import Bus, ZenohTransport, zenoh_config
 from lgr_common.messages import ViewsMessage
 from lgr_common.settings import LgrSettings
 
@@ -64,7 +66,8 @@ def config():
     return config
 
 async def adapter():
-    bus = Bus(zenoh.open(config()), asyncio.get_running_loop())
+    loop = asyncio.get_running_loop()
+    bus = Bus(ZenohTransport(zenoh.open(config()), loop), loop)
     sub = bus.subscribe(keys.views(), ViewsMessage)
     while True:
         received = await sub.get()
@@ -94,9 +97,9 @@ async def measure(mode: str, message: ViewsMessage, payload: bytes, tls: dict[st
     config = zenoh_config(settings)
     if not shm:
         config.insert_json5("transport/shared_memory/enabled", "false")
-    bus = Bus(zenoh.open(config), asyncio.get_running_loop())
-    acks: asyncio.Queue[float] = asyncio.Queue()
     loop = asyncio.get_running_loop()
+    bus = Bus(ZenohTransport(zenoh.open(config), loop), loop)
+    acks: asyncio.Queue[float] = asyncio.Queue()
     ack_sub = bus.session.declare_subscriber(
         ACK, lambda s: loop.call_soon_threadsafe(acks.put_nowait, struct.unpack("<d", s.payload.to_bytes())[0]))
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -130,6 +133,24 @@ async def measure(mode: str, message: ViewsMessage, payload: bytes, tls: dict[st
         ack_sub.undeclare()
         publisher.undeclare()
         bus.close()
+
+
+async def loopback(message: ViewsMessage) -> list[float]:
+    """The same adapter path (encode, publish, validate, hand to a consumer) on the in-memory
+    LoopbackBus: no transport at all, the floor of what the adapter itself costs."""
+    network = Loopback()
+    sender, receiver = LoopbackBus(network), LoopbackBus(network)
+    sub = receiver.subscribe(keys.views(), ViewsMessage)
+    key = keys.views("robot0")
+    samples = []
+    for _ in range(ROUNDS):
+        t0 = time.monotonic()
+        sender.publish(key, message)
+        await sub.get()
+        samples.append((time.monotonic() - t0) * 1000.0)
+    sender.close()
+    receiver.close()
+    return samples
 
 
 def rendered_views() -> ViewsMessage:
@@ -167,6 +188,8 @@ async def main() -> None:
             adapter = await measure("adapter", message, payload)
             emit(f"bus.views_one_way_latency.{kind}", statistics.median(adapter), "ms", "bare zenoh put/callback",
                  statistics.median(bare), bytes=len(payload))
+            emit(f"bus.views_loopback_latency.{kind}", statistics.median(await loopback(message)), "ms",
+                 "the adapter over Zenoh", statistics.median(adapter), bytes=len(payload))
             plain, secure = [], []
             for _ in range(3):  # alternate, so that a noisy spell of the machine hits both
                 plain_run = await measure("adapter", message, payload, shm=False)
