@@ -30,6 +30,13 @@ def test_the_environment_configures_the_core_and_the_client(monkeypatch):
     assert settings.ranker_url == "http://ranker:9000" and settings.ranker_auth_token is None
 
 
+def test_the_ranker_token_is_a_secret(monkeypatch):
+    monkeypatch.setenv("LGR_RANKER_AUTH_TOKEN", "t0ken-s3cret")
+    settings = MapperSettings()
+    assert settings.ranker_auth_token.get_secret_value() == "t0ken-s3cret"
+    assert "t0ken-s3cret" not in repr(settings) and "t0ken-s3cret" not in settings.model_dump_json()
+
+
 @pytest.mark.parametrize("values, message", [({"resolution_m": 0}, "resolution_m"),
                                              ({"score_decay": 1.5}, "score_decay"),
                                              ({"list_query_max_frontiers": 40}, "32"),

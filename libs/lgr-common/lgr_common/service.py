@@ -1,7 +1,7 @@
 """The process runtime every service shares: logging, the bus, a heartbeat on
 `lgr/{r}/health/{service}`, and a clean stop on SIGTERM or SIGINT.
 
-    async def main(ctx: ServiceContext) -> None:       # declare subscriptions, start tasks
+    async def main(ctx: ServiceContext[PerceptionSettings]) -> None:   # subscriptions, tasks
         ctx.spawn(ctx.bus.subscribe(keys.views(), ViewsMessage).serve(on_views))
         ctx.status = "ok"
 
@@ -25,6 +25,7 @@ import sys
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
+from typing import Generic, TypeVar
 
 from lgr_common import __version__, keys
 from lgr_common.bus import Bus
@@ -34,12 +35,15 @@ from lgr_common.metrics import Counters
 from lgr_common.settings import LgrSettings
 
 log = logging.getLogger(__name__)
+S = TypeVar("S", bound=LgrSettings)
 
 
 @dataclass
-class ServiceContext:
+class ServiceContext(Generic[S]):
+    """What a service's `main` is given; `ServiceContext[MapperSettings]` types its settings."""
+
     name: str
-    settings: LgrSettings
+    settings: S
     bus: Bus
     counters: Counters
     stop: asyncio.Event

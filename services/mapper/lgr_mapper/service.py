@@ -297,10 +297,11 @@ class MapperService:
         return await answer
 
 
-async def main(ctx: ServiceContext) -> None:
-    settings: MapperSettings = ctx.settings  # type: ignore[assignment]
+async def main(ctx: ServiceContext[MapperSettings]) -> None:
+    settings = ctx.settings
     config = settings.mapper_config()
-    client = RankerClient(settings.ranker_url, settings.mapper_ranker_timeout_s, settings.ranker_auth_token)
+    token = settings.ranker_auth_token.get_secret_value() if settings.ranker_auth_token else None
+    client = RankerClient(settings.ranker_url, settings.mapper_ranker_timeout_s, token)
     store = open_store(settings.redis_url, "lgr:mapper") if settings.redis_url else None
 
     def set_status(status: str, detail: str) -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import fields
 from typing import Annotated, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import NoDecode
 
 from lgr_common.settings import LOCAL_RANKER_PORT, LgrSettings
@@ -22,8 +22,9 @@ _D = MapperConfig()
 
 class MapperSettings(LgrSettings):
     ranker_url: str = f"http://127.0.0.1:{LOCAL_RANKER_PORT}"
-    ranker_auth_token: str | None = None
-    """The ranker API's bearer token (`LGR_RANKER_AUTH_TOKEN`), sent when set."""
+    ranker_auth_token: SecretStr | None = None
+    """The ranker API's bearer token (`LGR_RANKER_AUTH_TOKEN`), sent when set; a secret (never in
+    a repr, a log line or a settings dump)."""
     mapper_ranker_timeout_s: Annotated[float, Field(gt=0)] = 30.0
     """A ranking request that takes longer is given up: the viewpoint is scored neutrally."""
     mapper_detections_timeout_s: Annotated[float, Field(gt=0)] = 10.0

@@ -22,9 +22,8 @@ from lgr_navigator.settings import NavigatorSettings
 log = logging.getLogger(__name__)
 
 
-async def main(ctx: ServiceContext) -> None:
+async def main(ctx: ServiceContext[NavigatorSettings]) -> None:
     settings = ctx.settings
-    assert isinstance(settings, NavigatorSettings)
     config = settings.config()
     feed = MapFeed(ctx.bus)
     ctx.spawn(feed.run(), name="map-feed")

@@ -26,8 +26,8 @@ from lgr_perception.settings import PerceptionSettings
 log = logging.getLogger(__name__)
 
 
-async def main(ctx: ServiceContext) -> None:
-    settings: PerceptionSettings = ctx.settings  # type: ignore[assignment]
+async def main(ctx: ServiceContext[PerceptionSettings]) -> None:
+    settings = ctx.settings
     config = settings.config()
     detector = build_detector(config)
     log.info("detector %s, noise %s, seed %d", detector.name, config.noise, config.seed)

@@ -52,9 +52,8 @@ def bind(host: str, port: int) -> socket.socket:
     return sock
 
 
-async def api_main(ctx: ServiceContext, host: str, port: int) -> None:
+async def api_main(ctx: ServiceContext[RankerSettings], host: str, port: int) -> None:
     settings = ctx.settings
-    assert isinstance(settings, RankerSettings)
     sock = bind(host, port)
     app = create_app(settings, counters=ctx.counters)
     config = uvicorn.Config(app, lifespan="on", log_config=None, access_log=False,
@@ -87,9 +86,8 @@ async def _report_ready(ctx: ServiceContext, app) -> None:  # type: ignore[no-un
     ctx.detail = f"{app.state.ranker_state.mode}, {app.state.ranker_state.ranker.backend.name}"
 
 
-async def worker_main(ctx: ServiceContext) -> None:
+async def worker_main(ctx: ServiceContext[RankerSettings]) -> None:
     settings = ctx.settings
-    assert isinstance(settings, RankerSettings)
     if not settings.redis_url:
         raise RuntimeError("lgr ranker worker needs LGR_REDIS_URL (without Redis the API ranks inline)")
     ranker = Ranker.from_settings(settings, ctx.counters)

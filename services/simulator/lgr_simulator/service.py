@@ -135,7 +135,7 @@ class SimulatorService:
                 log.exception("closing robot %s failed", robot.robot_id)
 
 
-async def main(ctx: ServiceContext) -> None:
+async def main(ctx: ServiceContext[SimulatorSettings]) -> None:
     settings = ctx.settings if isinstance(ctx.settings, SimulatorSettings) else SimulatorSettings()
     service = SimulatorService(ctx, settings)
     bus = ctx.bus
