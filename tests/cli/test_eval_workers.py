@@ -103,7 +103,9 @@ class Killer:
 
 def test_workers_killed_at_random_moments_lose_no_episode(tasks, undisturbed) -> None:
     """One disturbed run (worker start-up dominates the time): random SIGKILL/SIGSEGV, an episode
-    that kills every worker it runs on, and workers recycled every 10 episodes."""
+    that kills every worker it runs on, and workers recycled every 4 episodes (at most 5 deaths
+    leave at most 7 worker lives for 23 completed episodes, so one life reaches 4 whatever the
+    timing: the recycle is certain, not a matter of the machine's load)."""
     poison = tasks[5]
     killer, report = Killer(seed=22, chance=0.25, most=2), PoolReport()
 
@@ -114,7 +116,7 @@ def test_workers_killed_at_random_moments_lose_no_episode(tasks, undisturbed) ->
             killer(task, pid)
 
     records = list(run_parallel(tasks, 2, report=report, on_dispatch=dispatch, max_deaths_per_episode=3,
-                                recycle_every=10))
+                                recycle_every=4))
     for timer in killer.timers:
         timer.join()
     assert len(records) == len(tasks)
