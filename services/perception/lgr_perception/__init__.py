@@ -7,13 +7,14 @@
 
 __version__ = "0.1.0"
 
-from lgr_perception.config import NOISE_PRESETS, LocalisationConfig, NoiseModel, PerceptionConfig, noise_preset
+from lgr_perception.config import NOISE_PRESETS, LearnedConfig, LocalisationConfig, NoiseModel, PerceptionConfig, noise_preset
 from lgr_perception.detector import Detector, available_detectors, build_detector
 from lgr_perception.semantic import SemanticDetector
 
 __all__ = [
     "NOISE_PRESETS",
     "Detector",
+    "LearnedConfig",
     "LocalisationConfig",
     "NoiseModel",
     "PerceptionConfig",

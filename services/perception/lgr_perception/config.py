@@ -109,6 +109,24 @@ class LocalisationConfig:
 
 
 @dataclass(frozen=True)
+class LearnedConfig:
+    """The `learned` detector (`lgr_perception.learned`): which weights, how many torch threads,
+    the lowest score reported."""
+
+    weights: str = ""
+    """A weights file of `lgr perception train`; "" = the shipped ones (lgr_perception/learned/weights)."""
+    threads: int = 2
+    """Upper bound on torch's intra-op threads (set process-wide when the detector is built)."""
+    min_score: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.threads < 1:
+            raise ValueError(f"learned.threads must be >= 1, got {self.threads}")
+        if not 0.0 <= self.min_score <= 1.0:
+            raise ValueError(f"learned.min_score must lie in [0, 1], got {self.min_score}")
+
+
+@dataclass(frozen=True)
 class PerceptionConfig:
     """Everything `build_detector` needs: the detector's name, the noise seed and models."""
 
@@ -116,6 +134,7 @@ class PerceptionConfig:
     seed: int = 0
     noise: NoiseModel = field(default_factory=NoiseModel)
     localisation: LocalisationConfig = field(default_factory=LocalisationConfig)
+    learned: LearnedConfig = field(default_factory=LearnedConfig)
 
     def __post_init__(self) -> None:
         if self.seed < 0:

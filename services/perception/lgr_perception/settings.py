@@ -13,7 +13,7 @@ from typing import Annotated
 
 from lgr_common.settings import LgrSettings, one_of
 
-from lgr_perception.config import NOISE_PRESETS, NoiseModel, PerceptionConfig, noise_preset
+from lgr_perception.config import NOISE_PRESETS, LearnedConfig, NoiseModel, PerceptionConfig, noise_preset
 from lgr_perception.detector import available_detectors
 
 NOISE_PARAMETERS = tuple(f.name for f in fields(NoiseModel) if f.name != "name")
@@ -35,6 +35,10 @@ class PerceptionSettings(LgrSettings):
     perception_false_positives_per_view: float | None = None
     perception_score_threshold: float | None = None
     perception_score_noise: float | None = None
+    # The `learned` detector (lgr_perception.config.LearnedConfig).
+    perception_weights: str = ""
+    perception_threads: int = 2
+    perception_min_score: float = 0.5
 
     def check(self) -> None:
         self.config()
@@ -43,4 +47,7 @@ class PerceptionSettings(LgrSettings):
         """The core's config; raises ValueError naming a value out of its bounds."""
         overrides = {name: getattr(self, f"perception_{name}") for name in NOISE_PARAMETERS}
         noise = noise_preset(self.perception_noise).replace(**overrides)
-        return PerceptionConfig(detector=self.perception_detector, seed=self.perception_seed, noise=noise)
+        learned = LearnedConfig(weights=self.perception_weights, threads=self.perception_threads,
+                                min_score=self.perception_min_score)
+        return PerceptionConfig(detector=self.perception_detector, seed=self.perception_seed, noise=noise,
+                                learned=learned)

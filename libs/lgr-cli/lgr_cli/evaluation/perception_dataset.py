@@ -1,0 +1,153 @@
+"""`lgr perception dataset`: rendered views with their instance masks and labels, for training
+the `learned` detector, from the *tuning* houses and procedurally generated houses only.
+
+    lgr perception dataset --set tuning --generated 100-139 --views-per-house 80 --seed 0 --out DIR
+    lgr perception dataset --house data/houses/procthor_4room_mq1.json --views-per-house 8 --out DIR
+
+A house of the `report` set (`lgr_cli.evaluation.sets`), a real one by its id or a generated one
+by its seed, is refused: the detector is measured on those. Per house, `--views-per-house` robot
+positions are drawn with the seed (`GroundTruth.sample_poses`, reachable cells, uniform yaw) and
+one view is rendered there at the drawn heading. Each house's views go to `DIR/<house id>.npz`
+at the network's resolution (`lgr_perception.learned.inputs`): `rgb` (N, h, w, 3) uint8, `depth`
+(N, h, w) float16 metres (NaN = no return), `instances` (N, h, w) uint16 and `classes` (N, h, w)
+uint8 (0 = background, else 1 + index in DETECTABLE_TYPES). `DIR/manifest.json` records the
+houses (id, source, digest, views), the seed, the render settings, the class vocabulary and per
+class the pixels and instances. The same arguments give the same files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from collections import Counter
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+from lgr_common.messages import HouseRef
+from lgr_perception.learned.inputs import CLASSES, SCALE, class_map, downsample_nearest, downsample_rgb
+from lgr_simulator.simulator import Simulator
+
+from lgr_cli.evaluation.sets import SETS, generated_house, generated_id, house_files
+
+log = logging.getLogger(__name__)
+FORMAT_VERSION = 1
+
+
+def held_out_ids() -> set[str]:
+    """House ids of the report set: never in a training set."""
+    report = SETS["report"]
+    return {*report.real, *(generated_id(s) for s in report.generated)}
+
+
+def parse_seeds(text: str) -> list[int]:
+    """"100-139,150" -> [100, ..., 139, 150]."""
+    seeds: list[int] = []
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        lo, _, hi = part.partition("-")
+        seeds.extend(range(int(lo), int(hi or lo) + 1))
+    return seeds
+
+
+def build(houses: list[Path], views_per_house: int, seed: int, out: Path,
+          sources: dict[str, str] | None = None) -> dict:
+    """Render the dataset into `out`; returns the manifest. Raises ValueError for a held-out house."""
+    held_out = held_out_ids()
+    for path in houses:
+        if path.stem in held_out:
+            raise ValueError(f"house {path.stem} belongs to the report set: it is never trained on")
+    out.mkdir(parents=True, exist_ok=True)
+    sim = Simulator(robot_id="perception-dataset")
+    entries, pixels, instances_per_class = [], Counter(), Counter()
+    started = time.perf_counter()
+    try:
+        for n, path in enumerate(houses):
+            ref = HouseRef(house_id=path.stem, path=str(path.resolve()))
+            house = sim.load_house(ref)
+            labels = {obj.instance_id: obj.object_type for obj in house.objects}
+            poses = sim.ground_truth.sample_poses(views_per_house, seed)
+            rgb, depth, ids, classes = [], [], [], []
+            for pose in poses:
+                frame = sim.render(pose.x, pose.z, pose.yaw_deg)
+                small_ids = downsample_nearest(frame.instances)
+                small_classes = class_map(small_ids, labels)
+                rgb.append(downsample_rgb(frame.rgb))
+                depth.append(downsample_nearest(frame.depth_m).astype(np.float16))
+                ids.append(small_ids)
+                classes.append(small_classes)
+                counts = np.bincount(small_classes.ravel(), minlength=len(CLASSES))
+                pixels.update({CLASSES[c]: int(k) for c, k in enumerate(counts) if k and c})
+                present = np.unique(small_ids[small_classes > 0])
+                instances_per_class.update(labels[int(i)] for i in present)
+            shard = out / f"{path.stem}.npz"
+            tmp = shard.with_suffix(".tmp.npz")
+            np.savez_compressed(tmp, rgb=np.stack(rgb), depth=np.stack(depth), instances=np.stack(ids),
+                                classes=np.stack(classes))
+            tmp.replace(shard)
+            entries.append({"house_id": path.stem, "source": (sources or {}).get(path.stem, str(path)),
+                            "digest": house.digest, "views": len(poses), "file": shard.name})
+            elapsed = time.perf_counter() - started
+            total = sum(e["views"] for e in entries)
+            print(f"\r[{n + 1}/{len(houses)}] {path.stem}: {total} views, {total / elapsed:.1f} views/s",
+                  end="", file=sys.stderr, flush=True)
+        renderer = sim.renderer
+    finally:
+        sim.close()
+    print(file=sys.stderr)
+    manifest = {
+        "format_version": FORMAT_VERSION, "seed": seed, "views_per_house": views_per_house,
+        "views": sum(e["views"] for e in entries), "houses": entries,
+        "render": {**asdict(sim.config.render), "renderer": renderer, "scale": SCALE},
+        "classes": list(CLASSES),
+        "pixels_per_class": dict(sorted(pixels.items())),
+        "instances_per_class": dict(sorted(instances_per_class.items())),
+        "seconds": round(time.perf_counter() - started, 1),
+    }
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    return manifest
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="lgr perception dataset", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--house", type=Path, action="append", default=[], help="a house JSON file (repeatable)")
+    parser.add_argument("--set", choices=["tuning"], help="add every house of the tuning set")
+    parser.add_argument("--generated", default="", help="generator seeds to add, e.g. 100-139,150")
+    parser.add_argument("--views-per-house", type=int, default=40)
+    parser.add_argument("--seed", type=int, default=0, help="seeds the positions and headings")
+    parser.add_argument("--cache", type=Path, default=Path(".cache/houses"), help="where generated houses are written")
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args(argv)
+    if args.views_per_house < 1 or args.seed < 0:
+        parser.error("--views-per-house must be >= 1 and --seed >= 0")
+    logging.basicConfig(level=logging.WARNING)
+    try:
+        seeds = parse_seeds(args.generated)
+    except ValueError:
+        parser.error(f"--generated {args.generated!r}: expected seeds like 100-139,150")
+    report_seeds = set(SETS["report"].generated) & set(seeds)
+    if report_seeds:
+        parser.error(f"--generated: seeds {sorted(report_seeds)} make report houses")
+    sources: dict[str, str] = {}
+    houses = list(args.house)
+    for path in houses:
+        if not path.is_file():
+            parser.error(f"--house {path}: no such file")
+    if args.set:
+        houses += house_files(args.set, args.cache)
+    for s in seeds:
+        houses.append(generated_house(s, args.cache))
+        sources[generated_id(s)] = f"generator seed {s}"
+    if not houses:
+        parser.error("no houses: give --house, --set tuning or --generated")
+    unique = list(dict.fromkeys(p.resolve() for p in houses))
+    try:
+        manifest = build(unique, args.views_per_house, args.seed, args.out, sources)
+    except ValueError as exc:
+        print(f"lgr perception dataset: {exc}", file=sys.stderr)
+        return 1
+    print(json.dumps({k: manifest[k] for k in ("views", "seconds")} | {"houses": len(manifest["houses"])}))
+    return 0

@@ -1,0 +1,237 @@
+"""`lgr perception train`: fit the `learned` detector's network on a dataset of
+`lgr perception dataset`, seeded, with checkpoints, resumable.
+
+    lgr perception train --data DIR --out FILE --epochs E --seed S [--resume] [--batch 16] [--lr 3e-3]
+
+Loss: per-pixel cross-entropy at the network's 160x120, classes weighted by
+(median class frequency / frequency) ** 0.5, clipped to [0.2, 10] (background is most of the
+pixels; without it, small objects drown). Augmentation: horizontal flips and a per-image gain
+and bias on RGB, drawn from the seed. AdamW with a one-cycle schedule. The houses listed in
+`--validation` (default: the last two of the manifest) are held out and scored after every
+epoch (pixel accuracy, mean IoU over the classes present).
+
+Every `--checkpoint-every` steps and at each epoch's end, `FILE.ckpt` keeps the model,
+optimiser, schedule, step and generator states; `--resume` continues from it, and with the
+same arguments reaches the same weights as an uninterrupted run (the batch order is a function
+of the seed and the epoch). At the end `FILE` holds the weights the detector loads (BatchNorm
+still separate, float32) with the class list, architecture and training record.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from lgr_perception.learned.inputs import CLASSES, network_input
+from lgr_perception.learned.model import Architecture, SegmentationNet, parameter_count
+
+log = logging.getLogger(__name__)
+WEIGHTS_FORMAT = 1
+
+
+class Dataset:
+    """Every view of a dataset directory, in memory at the network's resolution."""
+
+    def __init__(self, root: Path, houses: list[str] | None = None) -> None:
+        manifest = json.loads((root / "manifest.json").read_text())
+        if list(manifest["classes"]) != list(CLASSES):
+            raise ValueError(f"{root}: the dataset's class list differs from this detector's vocabulary")
+        self.manifest = manifest
+        entries = [e for e in manifest["houses"] if houses is None or e["house_id"] in houses]
+        rgb, depth, classes = [], [], []
+        for entry in entries:
+            with np.load(root / entry["file"]) as shard:
+                rgb.append(shard["rgb"])
+                depth.append(shard["depth"])
+                classes.append(shard["classes"])
+        self.houses = [e["house_id"] for e in entries]
+        self.rgb = np.concatenate(rgb) if rgb else np.zeros((0, 120, 160, 3), np.uint8)
+        self.depth = np.concatenate(depth) if depth else np.zeros((0, 120, 160), np.float16)
+        self.classes = np.concatenate(classes) if classes else np.zeros((0, 120, 160), np.uint8)
+
+    def __len__(self) -> int:
+        return len(self.rgb)
+
+
+def class_weights(classes: np.ndarray, power: float = 0.5, low: float = 0.2, high: float = 10.0) -> np.ndarray:
+    counts = np.bincount(classes.ravel(), minlength=len(CLASSES)).astype(np.float64)
+    freq = counts / max(counts.sum(), 1.0)
+    present = freq > 0
+    weights = np.ones(len(CLASSES))
+    if present.any():
+        median = np.median(freq[present])
+        weights[present] = np.clip((median / freq[present]) ** power, low, high)
+    return weights.astype(np.float32)
+
+
+def batch(data: Dataset, index: np.ndarray, rng: np.random.Generator | None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Inputs and targets of the views `index`; augmented when `rng` is given."""
+    rgb, depth, target = data.rgb[index], data.depth[index].astype(np.float32), data.classes[index]
+    if rng is not None:
+        flip = rng.random(len(index)) < 0.5
+        rgb, depth, target = rgb.copy(), depth.copy(), target.copy()
+        rgb[flip], depth[flip], target[flip] = rgb[flip, :, ::-1], depth[flip, :, ::-1], target[flip, :, ::-1]
+        gain = rng.uniform(0.75, 1.25, (len(index), 1, 1, 1)).astype(np.float32)
+        bias = rng.uniform(-20, 20, (len(index), 1, 1, 3)).astype(np.float32)
+        rgb = np.clip(rgb.astype(np.float32) * gain + bias, 0, 255).astype(np.uint8)
+    return torch.from_numpy(network_input(rgb, depth)), torch.from_numpy(target.astype(np.int64))
+
+
+def evaluate(model: SegmentationNet, data: Dataset, batch_size: int = 16) -> dict:
+    """Pixel accuracy and mean IoU (over classes present in the targets or predictions)."""
+    model.eval()
+    k = len(CLASSES)
+    confusion = np.zeros((k, k), dtype=np.int64)
+    with torch.inference_mode():
+        for start in range(0, len(data), batch_size):
+            x, y = batch(data, np.arange(start, min(start + batch_size, len(data))), None)
+            predicted = model(x).argmax(1)
+            confusion += np.bincount((y * k + predicted).ravel().numpy(), minlength=k * k).reshape(k, k)
+    model.train()
+    tp = np.diag(confusion).astype(np.float64)
+    union = confusion.sum(0) + confusion.sum(1) - tp
+    present = union > 0
+    iou = tp[present] / union[present]
+    fg = confusion[1:].sum()
+    return {"pixel_accuracy": round(float(tp.sum() / max(confusion.sum(), 1)), 4),
+            "foreground_recall": round(float(np.diag(confusion)[1:].sum() / max(fg, 1)), 4),
+            "mean_iou": round(float(iou.mean()) if len(iou) else 0.0, 4)}
+
+
+def _progress(step: int, total: int, loss: float, started: float, epoch: int) -> None:
+    done = step / max(total, 1)
+    elapsed = time.perf_counter() - started
+    eta = elapsed / max(done, 1e-9) * (1 - done) if done else float("nan")
+    bar = "#" * int(30 * done) + "-" * (30 - int(30 * done))
+    print(f"\r[{bar}] {step}/{total} epoch {epoch} loss {loss:.3f} {elapsed:.0f}s eta {eta:.0f}s",
+          end="", file=sys.stderr, flush=True)
+
+
+def train(data_dir: Path, out: Path, epochs: int, seed: int, batch_size: int = 16, lr: float = 3e-3,
+          validation: list[str] | None = None, resume: bool = False, checkpoint_every: int = 100,
+          threads: int = 2, arch: Architecture | None = None, max_steps: int | None = None) -> dict:
+    """Train and write `out`; returns the training record. `max_steps` stops early (tests)."""
+    torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    manifest = json.loads((data_dir / "manifest.json").read_text())
+    all_houses = [e["house_id"] for e in manifest["houses"]]
+    held = validation if validation is not None else all_houses[-2:] if len(all_houses) > 2 else []
+    unknown = set(held) - set(all_houses)
+    if unknown:
+        raise ValueError(f"--validation: houses {sorted(unknown)} are not in the dataset")
+    train_set = Dataset(data_dir, [h for h in all_houses if h not in held])
+    val_set = Dataset(data_dir, held) if held else None
+    if len(train_set) == 0:
+        raise ValueError(f"{data_dir}: no training views")
+    arch = arch or Architecture()
+    model = SegmentationNet(arch)
+    weights = torch.from_numpy(class_weights(train_set.classes))
+    steps_per_epoch = math.ceil(len(train_set) / batch_size)
+    total = steps_per_epoch * epochs
+    optimiser = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=lr, total_steps=max(total, 1), pct_start=0.15)
+    checkpoint = out.with_name(out.name + ".ckpt")
+    step, history, seconds = 0, [], 0.0
+    if resume and checkpoint.is_file():
+        state = torch.load(checkpoint, weights_only=False)
+        if state["config"] != {"epochs": epochs, "seed": seed, "batch": batch_size, "lr": lr, "validation": held}:
+            raise ValueError(f"{checkpoint} was made with other arguments: {state['config']}")
+        model.load_state_dict(state["model"])
+        optimiser.load_state_dict(state["optimiser"])
+        schedule.load_state_dict(state["schedule"])
+        step, history, seconds = state["step"], state["history"], state["seconds"]
+        torch.set_rng_state(state["torch_rng"])
+        print(f"resumed at step {step}/{total}", file=sys.stderr)
+    config = {"epochs": epochs, "seed": seed, "batch": batch_size, "lr": lr, "validation": held}
+
+    def save_checkpoint() -> None:
+        tmp = checkpoint.with_name(checkpoint.name + ".tmp")
+        torch.save({"config": config, "model": model.state_dict(), "optimiser": optimiser.state_dict(),
+                    "schedule": schedule.state_dict(), "step": step, "history": history,
+                    "seconds": seconds + time.perf_counter() - started, "torch_rng": torch.get_rng_state()}, tmp)
+        tmp.replace(checkpoint)
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    model.train()
+    started = time.perf_counter()
+    loss_value = float("nan")
+    while step < total and (max_steps is None or step < max_steps):
+        epoch, within = divmod(step, steps_per_epoch)
+        order = np.random.default_rng([seed, epoch]).permutation(len(train_set))
+        index = np.sort(order[within * batch_size:(within + 1) * batch_size])
+        x, y = batch(train_set, index, np.random.default_rng([seed, epoch, within, 1]))
+        loss = F.cross_entropy(model(x), y, weight=weights)
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+        schedule.step()
+        step += 1
+        loss_value = 0.9 * loss_value + 0.1 * float(loss) if math.isfinite(loss_value) else float(loss)
+        _progress(step, total, loss_value, started - seconds, epoch)
+        if step % steps_per_epoch == 0 or step == total:
+            record = {"epoch": epoch + 1, "step": step, "loss": round(loss_value, 4),
+                      "seconds": round(seconds + time.perf_counter() - started, 1)}
+            if val_set is not None and len(val_set):
+                record["validation"] = evaluate(model, val_set)
+            history.append(record)
+            print(f"\n{json.dumps(record)}", file=sys.stderr, flush=True)
+            save_checkpoint()
+        elif step % checkpoint_every == 0:
+            save_checkpoint()
+    print(file=sys.stderr)
+    if max_steps is not None and step < total:
+        save_checkpoint()
+    elapsed = seconds + time.perf_counter() - started
+    record = {"data": str(data_dir), "dataset_views": manifest["views"],
+              "dataset_houses": all_houses, "train_views": len(train_set),
+              "validation_houses": held, "epochs": epochs, "seed": seed, "batch": batch_size, "lr": lr,
+              "steps": step, "training_seconds": round(elapsed, 1), "threads": threads,
+              "parameters": parameter_count(model), "torch": torch.__version__, "history": history}
+    save_weights(model, out, record)
+    return record
+
+
+def save_weights(model: SegmentationNet, out: Path, record: dict) -> None:
+    tmp = out.with_name(out.name + ".tmp")
+    torch.save({"format": WEIGHTS_FORMAT, "classes": list(CLASSES), "architecture": model.arch.to_dict(),
+                "state_dict": model.state_dict(), "training": json.dumps(record)}, tmp)
+    tmp.replace(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="lgr perception train", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", type=Path, required=True, help="a directory of `lgr perception dataset`")
+    parser.add_argument("--out", type=Path, required=True, help="the weights file to write")
+    parser.add_argument("--epochs", type=int, default=8)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--lr", type=float, default=3e-3)
+    parser.add_argument("--validation", nargs="*", default=None, help="house ids held out (default: the last two)")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    parser.add_argument("--checkpoint-every", type=int, default=100, help="steps between checkpoints")
+    parser.add_argument("--resume", action="store_true", help="continue from FILE.ckpt")
+    parser.add_argument("--max-steps", type=int, default=None, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.epochs < 1 or args.batch < 1 or args.seed < 0 or args.threads < 1 or not args.lr > 0:
+        parser.error("--epochs, --batch and --threads must be >= 1, --seed >= 0, --lr > 0")
+    if not (args.data / "manifest.json").is_file():
+        parser.error(f"--data {args.data}: no manifest.json (make one with `lgr perception dataset`)")
+    try:
+        record = train(args.data, args.out, args.epochs, args.seed, args.batch, args.lr, args.validation,
+                       args.resume, args.checkpoint_every, args.threads, max_steps=args.max_steps)
+    except ValueError as exc:
+        print(f"lgr perception train: {exc}", file=sys.stderr)
+        return 1
+    print(json.dumps({k: v for k, v in record.items() if k != "history"} | {"last": record["history"][-1:]}))
+    return 0
