@@ -6,6 +6,10 @@ Peer: the same work done the usual way with scipy.ndimage's labelled statistics 
 for boxes, `sum_labels` for areas, `median` and `mean` per label for the central depth band and
 its back-projected centroid), after the same PNG decode. A third line gives the PNG decode
 alone, the floor both share. Target: a few ms per message, below the peer.
+
+The `learned` detector (a network on RGB and depth, the shipped weights) is timed in the same
+turns: decode of the RGB and depth PNGs, one batched forward pass over the 8 views on the torch
+threads it is given (2), instances, localisation. Goal: <= 150 ms per message on 2 cores.
 """
 
 from __future__ import annotations
@@ -108,13 +112,19 @@ def main() -> None:
     log(f"{len(messages)} messages, {instances / (8 * len(messages)):.1f} labelled instances per view")
     detector = build_detector(PerceptionConfig())
 
-    # Interleaved, so that the load of the shared machine falls on all three alike.
-    times = interleaved_ms({"ours": detector.detect, "peer": scipy_peer, "floor": decode_only}, messages)
+    learned = build_detector(PerceptionConfig(detector="learned"))
+
+    # Interleaved, so that the load of the shared machine falls on all of them alike.
+    times = interleaved_ms({"ours": detector.detect, "peer": scipy_peer, "floor": decode_only,
+                            "learned": learned.detect}, messages, repeat=7)
     ours, peer, floor = times["ours"], times["peer"], times["floor"]
     detections = sum(len(v.detections) for m in messages for v in detector.detect(m).views)
     emit("perception_detect_8views", ours, "ms", "scipy.ndimage labelled stats", peer,
          detections_per_message=round(detections / len(messages), 1))
     emit("perception_png_decode_8views", floor, "ms", "semantic detector (decode included)", ours)
+    found = sum(len(v.detections) for m in messages for v in learned.detect(m).views)
+    emit("perception_learned_8views", times["learned"], "ms", "semantic detector (same run)", ours,
+         detections_per_message=round(found / len(messages), 1), torch_threads=learned.threads, goal_ms=150)
 
 
 if __name__ == "__main__":

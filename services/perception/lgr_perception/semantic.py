@@ -31,19 +31,28 @@ class SemanticDetector:
 
     def detect(self, views: ViewsMessage) -> DetectionsMessage:
         """Detections of every view; raises ContractError when a payload cannot be decoded."""
-        return DetectionsMessage(
+        return self._detect(views, masks=False)[0]
+
+    def detect_with_masks(self, views: ViewsMessage) -> tuple[DetectionsMessage, list[list[np.ndarray]]]:
+        """The detections and, per view, the (H, W) boolean mask of each detection, in order: the
+        instance's pixels, or a false positive's box (for `lgr perception eval`)."""
+        return self._detect(views, masks=True)
+
+    def _detect(self, views: ViewsMessage, masks: bool) -> tuple[DetectionsMessage, list[list[np.ndarray]]]:
+        per_view = [self._detect_view(views, v, masks) for v in views.views]
+        message = DetectionsMessage(
             robot_id=views.robot_id, episode_id=views.episode_id, viewpoint=views.viewpoint, pose=views.pose,
             detector=f"{self.name}:{self.noise.name}",
-            views=[
-                ViewDetections(index=v.index, heading_deg=v.heading_deg, detections=self._detect_view(views, v))
-                for v in views.views
-            ],
+            views=[ViewDetections(index=v.index, heading_deg=v.heading_deg, detections=d)
+                   for v, (d, _) in zip(views.views, per_view)],
         )
+        return message, [m for _, m in per_view]
 
-    def _detect_view(self, views: ViewsMessage, view: View) -> list[Detection]:
+    def _detect_view(self, views: ViewsMessage, view: View, masks: bool = False
+                     ) -> tuple[list[Detection], list[np.ndarray]]:
         depth = imaging.decode_depth(view.depth)
         if view.instances is None:
-            return []
+            return [], []
         ids = imaging.decode_instances(view.instances)
         noise, config = self.noise, self.config.localisation
         camera_to_world = np.asarray(view.camera_to_world, dtype=np.float64).reshape(4, 4)
@@ -63,9 +72,12 @@ class SemanticDetector:
             _detection(t, s, instances.boxes[i], int(instances.area[i]), located, i)
             for t, s, i in zip(types, score, detected)
         ]
-        out += self._false_positives(rng, depth, view, camera_to_world)
-        out.sort(key=lambda d: (-d.score, -d.pixel_area, d.label))
-        return out
+        shapes = [("id", int(instances.ids[i])) for i in detected]
+        spurious = self._false_positives(rng, depth, view, camera_to_world)
+        out += spurious
+        shapes += [("box", d.box) for d in spurious]
+        order = sorted(range(len(out)), key=lambda j: (-out[j].score, -out[j].pixel_area, out[j].label))
+        return [out[j] for j in order], [_mask(ids, *shapes[j]) for j in order] if masks else []
 
     def _false_positives(self, rng: np.random.Generator, depth: np.ndarray, view: View,
                          camera_to_world: np.ndarray) -> list[Detection]:
@@ -93,3 +105,12 @@ def _detection(object_type: str, score: float, box, pixel_area: int, located: Lo
         position=tuple(float(v) for v in position) if found else None,
         range_m=float(located.ranges[i]) if found else None,
     )
+
+
+def _mask(ids: np.ndarray, kind: str, what) -> np.ndarray:
+    if kind == "id":
+        return ids == what
+    mask = np.zeros(ids.shape, dtype=bool)
+    x0, y0, x1, y1 = what
+    mask[y0:y1, x0:x1] = True
+    return mask

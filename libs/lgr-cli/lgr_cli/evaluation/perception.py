@@ -20,6 +20,17 @@ renders the 8 views (`Simulator.views_at`) and the detector detects them. Per vi
 
 Recall is also broken down by range: the horizontal distance from the robot to the instance's
 footprint. The output is JSON on stdout, the same for the same arguments.
+
+Masks. When the detector gives a mask per detection (`detect_with_masks`: both `semantic` and
+`learned` do), the IoU above is the masks' (the instance's mask = its pixels in the view's
+segmentation), else the boxes'. `ap50` per type is COCO's mask AP at IoU 0.5: detections of the
+type over all views ranked by score, precision interpolated (monotone) at 101 recall points.
+`by_range` splits per type precision, recall and AP50 into < 2 m, 2-4 m and > 4 m: a visible
+instance and its true positive fall in the instance's range bin, a false positive in the bin of
+its own position's horizontal range (the last bin when it has none). `targets_within_3m` pools
+the six ObjectNav targets over instances and detections within 3 m (the issue's goal: recall
+>= 0.7 at precision >= 0.85), with each target's row. Several `--house` (or `--set report`)
+are pooled into one report.
 """
 
 from __future__ import annotations
@@ -28,7 +39,7 @@ import argparse
 import json
 import math
 import sys
-from collections import Counter
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -36,6 +47,7 @@ import numpy as np
 from lgr_common import imaging
 from lgr_common.errors import LgrError
 from lgr_common.messages import Detection, HouseRef, RobotPose, View
+from lgr_common.vocabulary import TARGET_TYPES, label_of
 from lgr_perception import PerceptionConfig, build_detector, noise_preset
 from lgr_perception.confusion import DETECTABLE_TYPES
 from lgr_perception.segmentation import segment
@@ -43,84 +55,132 @@ from lgr_simulator import planar
 from lgr_simulator.groundtruth import Instance
 from lgr_simulator.simulator import Simulator
 
+from lgr_cli.evaluation.sets import SETS, house_files
+
 IOU_THRESHOLD = 0.5
 RANGE_BINS_M = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0, float("inf"))
+REPORT_BINS_M = (0.0, 2.0, 4.0, float("inf"))
+"""The issue's range split: < 2 m, 2-4 m, > 4 m."""
+TARGET_RANGE_M = 3.0
+TARGET_LABELS = tuple(label_of(t) for t in TARGET_TYPES)
 _DETECTABLE = frozenset(DETECTABLE_TYPES)
 
 
 @dataclass
 class Tally:
-    """Counts over every view of the evaluation."""
+    """What every view of the evaluation gave: one record per detection and per visible instance."""
 
-    tp: Counter = field(default_factory=Counter)
-    fp: Counter = field(default_factory=Counter)
-    visible: Counter = field(default_factory=Counter)
+    detections: list[tuple[str, float, bool, float]] = field(default_factory=list)
+    """(label, score, true positive, range m) of every detection."""
+    instances: list[tuple[str, float, bool]] = field(default_factory=list)
+    """(label, range m, found) of every visible instance."""
     errors: dict[str, list[float]] = field(default_factory=dict)
     views: int = 0
     without_position: int = 0
-    range_visible: Counter = field(default_factory=Counter)
-    range_tp: Counter = field(default_factory=Counter)
 
     def add_view(self, view: View, found: list[Detection], robot: RobotPose, min_area: int,
-                 truth: dict[int, Instance]) -> None:
-        """Score the detections `found` in `view`, seen by a robot at `robot`."""
+                 truth: dict[int, Instance], masks: list[np.ndarray] | None = None) -> None:
+        """Score the detections `found` (with their masks, if given) in `view`, seen by a robot at `robot`."""
         self.views += 1
         if view.instances is None:
             raise ValueError("the simulator's views carry no instance segmentation")
-        instances = segment(imaging.decode_instances(view.instances), view.instance_labels, _DETECTABLE, min_area)
+        ids = imaging.decode_instances(view.instances)
+        instances = segment(ids, view.instance_labels, _DETECTABLE, min_area)
         labels = [truth[int(i)].label for i in instances.ids]
         ranges = [_footprint_distance(truth[int(i)], robot.x, robot.z) for i in instances.ids]
-        bins = np.digitize(ranges, RANGE_BINS_M[1:-1]) if ranges else []
-        for label, b in zip(labels, bins):
-            self.visible[label] += 1
-            self.range_visible[int(b)] += 1
         matched = np.zeros(len(instances), dtype=bool)
-        for detection in sorted(found, key=lambda d: -d.score):
+        order = sorted(range(len(found)), key=lambda j: -found[j].score)
+        for j in order:
+            detection = found[j]
+            ious = self._ious(detection, None if masks is None else masks[j], ids, instances)
             best, best_iou = -1, IOU_THRESHOLD
             for k, label in enumerate(labels):
-                if not matched[k] and label == detection.label:
-                    iou = box_iou(detection.box, instances.boxes[k])
-                    if iou >= best_iou:
-                        best, best_iou = k, iou
+                if not matched[k] and label == detection.label and ious[k] >= best_iou:
+                    best, best_iou = k, ious[k]
             if best < 0:
-                self.fp[detection.label] += 1
+                own = (math.hypot(detection.position[0] - robot.x, detection.position[2] - robot.z)
+                       if detection.position is not None else math.inf)
+                self.detections.append((detection.label, detection.score, False, own))
                 continue
             matched[best] = True
-            self.tp[detection.label] += 1
-            self.range_tp[int(bins[best])] += 1
+            self.detections.append((detection.label, detection.score, True, ranges[best]))
             if detection.position is None:
                 self.without_position += 1
             else:
                 x, _, z = detection.position
                 error = _footprint_distance(truth[int(instances.ids[best])], x, z)
                 self.errors.setdefault(detection.label, []).append(error)
+        self.instances.extend(zip(labels, ranges, matched.tolist()))
+
+    @staticmethod
+    def _ious(detection: Detection, mask: np.ndarray | None, ids: np.ndarray, instances) -> np.ndarray:
+        if mask is None:
+            return np.array([box_iou(detection.box, b) for b in instances.boxes])
+        if len(instances) == 0:
+            return np.zeros(0)
+        inter = np.bincount(ids[mask].ravel(), minlength=int(ids.max()) + 1)[instances.ids]
+        union = instances.area + int(mask.sum()) - inter
+        return inter / np.maximum(union, 1)
 
     def report(self) -> dict:
-        labels = sorted(set(self.visible) | set(self.fp) | set(self.tp))
-        tp, fp, visible = (sum(c.values()) for c in (self.tp, self.fp, self.visible))
+        tp_all = sum(1 for d in self.detections if d[2])
         errors = [e for values in self.errors.values() for e in values]
+        labels = sorted({i[0] for i in self.instances} | {d[0] for d in self.detections})
+        rows = {label: self._row(label, 0.0, math.inf) for label in labels}
+        for label, row in rows.items():
+            row["median_localisation_error_m"] = _quantile(self.errors.get(label, []), 0.5)
+        old_bins = np.digitize([i[1] for i in self.instances], RANGE_BINS_M[1:-1])
+        found = np.array([i[2] for i in self.instances], dtype=bool)
         return {
-            "precision": _ratio(tp, tp + fp),
-            "recall": _ratio(tp, visible),
+            "precision": _ratio(tp_all, len(self.detections)),
+            "recall": _ratio(tp_all, len(self.instances)),
             "median_localisation_error_m": _quantile(errors, 0.5),
             "p90_localisation_error_m": _quantile(errors, 0.9),
-            "true_positives": tp, "false_positives": fp, "visible": visible,
+            "true_positives": tp_all, "false_positives": len(self.detections) - tp_all,
+            "visible": len(self.instances),
             "true_positives_without_position": self.without_position,
-            "per_type": {
-                label: {
-                    "precision": _ratio(self.tp[label], self.tp[label] + self.fp[label]),
-                    "recall": _ratio(self.tp[label], self.visible[label]),
-                    "tp": self.tp[label], "fp": self.fp[label], "visible": self.visible[label],
-                    "median_localisation_error_m": _quantile(self.errors.get(label, []), 0.5),
-                }
-                for label in labels
-            },
+            "per_type": rows,
             "recall_by_range_m": {
-                _bin_name(b): {"recall": _ratio(self.range_tp[b], self.range_visible[b]),
-                               "visible": self.range_visible[b]}
-                for b in range(len(RANGE_BINS_M) - 1) if self.range_visible[b]
+                _bin_name(b): {"recall": _ratio(int(found[old_bins == b].sum()), int((old_bins == b).sum())),
+                               "visible": int((old_bins == b).sum())}
+                for b in range(len(RANGE_BINS_M) - 1) if (old_bins == b).any()
+            },
+            "by_range": {
+                _range_name(lo, hi): {label: row for label in labels
+                                      if (row := self._row(label, lo, hi))["visible"] or row["fp"]}
+                for lo, hi in zip(REPORT_BINS_M[:-1], REPORT_BINS_M[1:])
+            },
+            "targets_within_3m": {
+                "all": self._row(TARGET_LABELS, 0.0, TARGET_RANGE_M),
+                **{label: self._row(label, 0.0, TARGET_RANGE_M) for label in TARGET_LABELS},
             },
         }
+
+    def _row(self, label: str | tuple[str, ...], lo: float, hi: float) -> dict:
+        """Precision, recall and AP50 of one label (or several pooled) within [lo, hi) metres."""
+        wanted = {label} if isinstance(label, str) else set(label)
+        dets = [d for d in self.detections if d[0] in wanted and lo <= d[3] < hi]
+        visible = sum(1 for i in self.instances if i[0] in wanted and lo <= i[1] < hi)
+        tp = sum(1 for d in dets if d[2])
+        return {"precision": _ratio(tp, len(dets)), "recall": _ratio(tp, visible),
+                "ap50": average_precision([(d[1], d[2]) for d in dets], visible),
+                "tp": tp, "fp": len(dets) - tp, "visible": visible}
+
+
+def average_precision(scored: list[tuple[float, bool]], positives: int) -> float | None:
+    """COCO's AP: precision made monotone, averaged at 101 recall points (None without positives)."""
+    if positives == 0:
+        return None
+    if not scored:
+        return 0.0
+    ranked = sorted(scored, key=lambda s: -s[0])
+    hits = np.cumsum([t for _, t in ranked])
+    precision = hits / np.arange(1, len(ranked) + 1)
+    recall = hits / positives
+    precision = np.maximum.accumulate(precision[::-1])[::-1]
+    points = np.linspace(0.0, 1.0, 101)
+    at = np.searchsorted(recall, points, side="left")
+    return round(float(np.where(at < len(precision), precision[np.minimum(at, len(precision) - 1)], 0.0).mean()), 4)
 
 
 def box_iou(a, b) -> float:
@@ -137,35 +197,52 @@ def box_iou(a, b) -> float:
 def evaluate(house: str | Path, samples: int, seed: int, config: PerceptionConfig,
              simulator: Simulator | None = None) -> dict:
     """Detection quality of the detector `config` names on `samples` viewpoints of `house`."""
-    path = Path(house)
-    ref = HouseRef(house_id=path.stem, path=str(path.resolve()))
+    return evaluate_houses([Path(house)], samples, seed, config, simulator)
+
+
+def evaluate_houses(houses: list[Path], samples: int, seed: int, config: PerceptionConfig,
+                    simulator: Simulator | None = None) -> dict:
+    """One report pooled over `samples` viewpoints of each house."""
     sim = simulator or Simulator(robot_id="perception-eval")
+    detector = build_detector(config)
+    with_masks = getattr(detector, "detect_with_masks", None)
+    tally, name, total, seconds = Tally(), config.detector, 0, 0.0
     try:
-        sim.load_house(ref)
-        truth = {instance.id: instance for instance in sim.ground_truth.instances}
-        poses = sim.ground_truth.sample_poses(samples, seed)
-        detector = build_detector(config)
-        tally = Tally()
-        for i, pose in enumerate(poses):
-            views = sim.views_at(pose.x, pose.z, episode_id=f"perception-eval-s{seed}", viewpoint=i)
-            detections = detector.detect(views)
-            for view, found in zip(views.views, detections.views, strict=True):
-                tally.add_view(view, found.detections, views.pose, config.noise.min_pixel_area, truth)
+        for path in houses:
+            ref = HouseRef(house_id=path.stem, path=str(path.resolve()))
+            sim.load_house(ref)
+            truth = {instance.id: instance for instance in sim.ground_truth.instances}
+            poses = sim.ground_truth.sample_poses(samples, seed)
+            total += len(poses)
+            for i, pose in enumerate(poses):
+                views = sim.views_at(pose.x, pose.z, episode_id=f"perception-eval-s{seed}", viewpoint=i)
+                started = time.perf_counter()
+                detections, masks = with_masks(views) if with_masks else (detector.detect(views), None)
+                seconds += time.perf_counter() - started
+                name = detections.detector
+                for k, (view, found) in enumerate(zip(views.views, detections.views, strict=True)):
+                    tally.add_view(view, found.detections, views.pose, config.noise.min_pixel_area, truth,
+                                   None if masks is None else masks[k])
     finally:
         if simulator is None:
             sim.close()
     return {
-        "house": ref.house_id, "samples": len(poses), "views": tally.views, "seed": seed,
-        "detector": detections.detector if poses else config.detector,
+        "house": houses[0].stem if len(houses) == 1 else [p.stem for p in houses],
+        "samples": total, "views": tally.views, "seed": seed, "detector": name,
         "noise": {k: v if not isinstance(v, float) or math.isfinite(v) else str(v) for k, v in asdict(config.noise).items()},
-        "iou_threshold": IOU_THRESHOLD, **tally.report(),
+        "iou_threshold": IOU_THRESHOLD, "iou": "mask" if with_masks else "box",
+        "ms_per_message": round(1000 * seconds / max(total, 1), 1), **tally.report(),
     }
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="lgr perception eval", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--house", required=True, type=Path, help="a ProcTHOR house JSON file")
+    parser.add_argument("--house", type=Path, action="append", default=[],
+                        help="a ProcTHOR house JSON file (repeatable: one report pooled over them)")
+    parser.add_argument("--set", choices=sorted(SETS), help="add the houses of an evaluation set (report: held out)")
+    parser.add_argument("--generated-dir", type=Path, default=Path(".cache/houses"),
+                        help="where the set's generated houses are written")
     parser.add_argument("--samples", type=int, default=20, help="robot positions to sample (default 20)")
     parser.add_argument("--seed", type=int, default=0, help="seeds the positions and the detector's noise")
     parser.add_argument("--noise", choices=["default", "perfect"], default="default",
@@ -174,11 +251,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.samples < 1 or args.seed < 0:
         parser.error("--samples must be >= 1 and --seed >= 0")
-    if not args.house.is_file():
-        parser.error(f"--house {args.house}: no such file")
+    for house in args.house:
+        if not house.is_file():
+            parser.error(f"--house {house}: no such file")
+    houses = list(args.house) + (house_files(args.set, args.generated_dir) if args.set else [])
+    if not houses:
+        parser.error("give --house FILE or --set NAME")
     config = PerceptionConfig(detector=args.detector, seed=args.seed, noise=noise_preset(args.noise))
     try:
-        report = evaluate(args.house, args.samples, args.seed, config)
+        report = evaluate_houses(houses, args.samples, args.seed, config)
     except (LgrError, ValueError) as exc:
         print(f"lgr perception eval: {exc}", file=sys.stderr)
         return 1
@@ -199,6 +280,10 @@ def _ratio(numerator: int, denominator: int) -> float | None:
 
 def _quantile(values: list[float], q: float) -> float | None:
     return round(float(np.quantile(values, q)), 4) if values else None
+
+
+def _range_name(lo: float, hi: float) -> str:
+    return f"<{hi:g}m" if lo == 0 else f">{lo:g}m" if hi == math.inf else f"{lo:g}-{hi:g}m"
 
 
 def _bin_name(b: int) -> str:

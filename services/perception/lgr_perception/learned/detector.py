@@ -7,7 +7,8 @@ It reads each view's RGB and depth, never `instances` or `instance_labels` (a vi
 instance layer gives the same detections). The 8 views go through the network as one batch
 (`torch.inference_mode`, at most `LearnedConfig.threads` torch threads); per view the per-pixel
 classes become instances (`instances.extract`: connected components split at depth steps, score
-= mean class probability), their masks are brought back to the camera's resolution, and areas,
+= mean class probability) at the network's output resolution (80x60), their masks are brought
+back to the camera's (each cell 4x4 pixels), and areas,
 boxes and world positions come from the same code as the `semantic` detector's
 (`segmentation.segment`, `localisation`). Deterministic: no sampling anywhere.
 """
@@ -31,13 +32,15 @@ from lgr_perception.config import PerceptionConfig
 from lgr_perception.confusion import DETECTABLE_TYPES
 from lgr_perception.learned.inputs import CLASSES, SCALE, downsample_nearest, downsample_rgb, network_input
 from lgr_perception.learned.instances import InstanceConfig, extract
-from lgr_perception.learned.model import Architecture, SegmentationNet, fold_batchnorm
+from lgr_perception.learned.model import OUTPUT_STRIDE, Architecture, SegmentationNet, fold_batchnorm
 from lgr_perception.localisation import instance_pixels, localise
 from lgr_perception.segmentation import segment
 
 log = logging.getLogger(__name__)
 _DETECTABLE = frozenset(DETECTABLE_TYPES)
 WEIGHTS_NAME = "learned.pt"
+STRIDE = SCALE * OUTPUT_STRIDE
+"""Camera pixels per side of one output cell of the network (4: 320x240 -> 80x60)."""
 
 
 def shipped_weights() -> Path:
@@ -70,7 +73,7 @@ class LearnedDetector:
         self.network, self.training = load_network(path)
         self.weights_id = hashlib.sha256(path.read_bytes()).hexdigest()[:8]
         self.instance_config = InstanceConfig(min_score=learned.min_score,
-                                              min_area=max(1, config.noise.min_pixel_area // SCALE**2))
+                                              min_area=max(1, config.noise.min_pixel_area // STRIDE**2))
         self.threads = learned.threads
         if torch.get_num_threads() > self.threads:
             torch.set_num_threads(self.threads)  # process-wide: torch has no per-call thread count
@@ -103,9 +106,9 @@ class LearnedDetector:
     def _decode(view: View) -> tuple[np.ndarray, np.ndarray]:
         rgb = imaging.decode_rgb(view.rgb)
         depth = imaging.decode_depth(view.depth)
-        if rgb.shape[:2] != depth.shape or rgb.shape[0] % SCALE or rgb.shape[1] % SCALE:
+        if rgb.shape[:2] != depth.shape or rgb.shape[0] % STRIDE or rgb.shape[1] % STRIDE:
             raise ContractError(f"view {view.index}: RGB {rgb.shape[:2]} and depth {depth.shape} do not match "
-                                f"or are not divisible by {SCALE}")
+                                f"or are not divisible by {STRIDE}")
         return rgb, depth
 
     def _classify(self, decoded: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
@@ -120,10 +123,10 @@ class LearnedDetector:
 
     def _instances(self, view: View, depth: np.ndarray, classes: np.ndarray, confidence: np.ndarray
                    ) -> tuple[list[Detection], list[np.ndarray]]:
-        small, kinds, scores = extract(classes, confidence, downsample_nearest(depth), self.instance_config)
+        small, kinds, scores = extract(classes, confidence, depth[::STRIDE, ::STRIDE], self.instance_config)
         if not kinds:
             return [], []
-        ids = np.repeat(np.repeat(small, SCALE, axis=0), SCALE, axis=1).astype(np.uint16)
+        ids = np.repeat(np.repeat(small, STRIDE, axis=0), STRIDE, axis=1).astype(np.uint16)
         labels = {k + 1: CLASSES[c] for k, c in enumerate(kinds)}
         instances = segment(ids, labels, _DETECTABLE, self.config.noise.min_pixel_area)
         config = self.config.localisation

@@ -35,7 +35,8 @@ def depth_edges(depth: np.ndarray, config: InstanceConfig) -> np.ndarray:
     edge = np.zeros(depth.shape, dtype=bool)
     limit = np.maximum(config.depth_step_m, config.depth_step_fraction * np.where(np.isfinite(d), d, 0.0))
     for axis in (0, 1):
-        diff = np.diff(d, axis=axis)
+        with np.errstate(invalid="ignore"):  # inf - inf (no return on both sides): no step
+            diff = np.diff(d, axis=axis)
         lo = [slice(None)] * 2
         hi = [slice(None)] * 2
         lo[axis], hi[axis] = slice(None, -1), slice(1, None)

@@ -6,8 +6,11 @@
     enc3   3x3 s2, 3x3           w1 -> w2    20x15
     enc4   3x3 s2, 3x3 dilated 2 w2 -> w3    10x8   (the context of a whole room)
     decoder: FPN-style, a 1x1 lateral of each level to `wd` channels added to the upsampled
-    coarser level, then a 3x3; logits (1x1 to the classes) at 80x60, upsampled x2 (bilinear) to
-    the input's 160x120.
+    coarser level, then a 3x3; logits (1x1 to the classes) at 80x60 (`OUTPUT_STRIDE` 2 from the
+    input, 4 from the camera's 320x240).
+
+Logits stay at 80x60: upsampling 105 class channels to 160x120 (and the loss there) cost 40 % of
+a training step and ~50 ms of the 8-view forward pass on the loaded 2-core machine.
 
 Additive skips (FPN) instead of U-Net's concatenation keep the decoder's convolutions at `wd`
 channels: most of the cost of a U-Net at this size is its full-width decoder. Conv + BatchNorm +
@@ -21,6 +24,9 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 from torch.nn import functional as F
+
+OUTPUT_STRIDE = 2
+"""Logits are 1/OUTPUT_STRIDE of the input's size."""
 
 
 @dataclass(frozen=True)
@@ -60,8 +66,7 @@ class SegmentationNet(nn.Module):
         self.head = nn.Conv2d(wd, arch.classes, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(N, in_channels, H, W) -> (N, classes, H, W) logits (H, W divisible by 2)."""
-        size = x.shape[-2:]
+        """(N, in_channels, H, W) -> (N, classes, H/2, W/2) logits (H, W divisible by 2)."""
         f1 = self.enc1(self.stem(x))
         f2 = self.enc2(f1)
         f3 = self.enc3(f2)
@@ -70,7 +75,7 @@ class SegmentationNet(nn.Module):
         for level, feature in ((2, f3), (1, f2), (0, f1)):
             y = F.interpolate(y, size=feature.shape[-2:], mode="bilinear", align_corners=False)
             y = self.smooth[level](self.lateral[level](feature) + y)
-        return F.interpolate(self.head(y), size=size, mode="bilinear", align_corners=False)
+        return self.head(y)
 
 
 def parameter_count(model: nn.Module) -> int:

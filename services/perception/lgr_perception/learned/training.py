@@ -3,7 +3,8 @@
 
     lgr perception train --data DIR --out FILE --epochs E --seed S [--resume] [--batch 16] [--lr 3e-3]
 
-Loss: per-pixel cross-entropy at the network's 160x120, classes weighted by
+Loss: per-pixel cross-entropy at the network's output resolution (80x60: the dataset's class
+maps at 160x120 sampled every 2nd pixel), classes weighted by
 (median class frequency / frequency) ** 0.5, clipped to [0.2, 10] (background is most of the
 pixels; without it, small objects drown). Augmentation: horizontal flips and a per-image gain
 and bias on RGB, drawn from the seed. AdamW with a one-cycle schedule. The houses listed in
@@ -32,7 +33,7 @@ import torch
 from torch.nn import functional as F
 
 from lgr_perception.learned.inputs import CLASSES, network_input
-from lgr_perception.learned.model import Architecture, SegmentationNet, parameter_count
+from lgr_perception.learned.model import OUTPUT_STRIDE, Architecture, SegmentationNet, parameter_count
 
 log = logging.getLogger(__name__)
 WEIGHTS_FORMAT = 1
@@ -83,6 +84,7 @@ def batch(data: Dataset, index: np.ndarray, rng: np.random.Generator | None) -> 
         gain = rng.uniform(0.75, 1.25, (len(index), 1, 1, 1)).astype(np.float32)
         bias = rng.uniform(-20, 20, (len(index), 1, 1, 3)).astype(np.float32)
         rgb = np.clip(rgb.astype(np.float32) * gain + bias, 0, 255).astype(np.uint8)
+    target = target[:, ::OUTPUT_STRIDE, ::OUTPUT_STRIDE]
     return torch.from_numpy(network_input(rgb, depth)), torch.from_numpy(target.astype(np.int64))
 
 
@@ -135,7 +137,7 @@ def train(data_dir: Path, out: Path, epochs: int, seed: int, batch_size: int = 1
         raise ValueError(f"{data_dir}: no training views")
     arch = arch or Architecture()
     model = SegmentationNet(arch)
-    weights = torch.from_numpy(class_weights(train_set.classes))
+    weights = torch.from_numpy(class_weights(train_set.classes[:, ::OUTPUT_STRIDE, ::OUTPUT_STRIDE]))
     steps_per_epoch = math.ceil(len(train_set) / batch_size)
     total = steps_per_epoch * epochs
     optimiser = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
@@ -176,7 +178,8 @@ def train(data_dir: Path, out: Path, epochs: int, seed: int, batch_size: int = 1
         optimiser.step()
         schedule.step()
         step += 1
-        loss_value = 0.9 * loss_value + 0.1 * float(loss) if math.isfinite(loss_value) else float(loss)
+        value = float(loss.detach())
+        loss_value = 0.9 * loss_value + 0.1 * value if math.isfinite(loss_value) else value
         _progress(step, total, loss_value, started - seconds, epoch)
         if step % steps_per_epoch == 0 or step == total:
             record = {"epoch": epoch + 1, "step": step, "loss": round(loss_value, 4),

@@ -1,0 +1,188 @@
+"""The `learned` detector's machinery: dataset, training (seeded, resumable), instances, the
+detector itself (never reads the instance layer), the shipped weights. Tiny data, a few steps:
+these check the machinery, not the model's quality (`lgr perception eval` measures that)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from lgr_cli.evaluation import perception_dataset
+from lgr_cli.evaluation.perception import average_precision
+from lgr_common.messages import HouseRef
+from lgr_common.vocabulary import LABELS
+from lgr_perception import LearnedConfig, PerceptionConfig, build_detector
+from lgr_perception.learned.detector import LearnedDetector, load_network, shipped_weights
+from lgr_perception.learned.inputs import CLASSES, SCALE, class_map, downsample_rgb
+from lgr_perception.learned.instances import InstanceConfig, extract
+from lgr_perception.learned.model import Architecture, SegmentationNet, fold_batchnorm
+from lgr_perception.learned.training import Dataset, train
+from lgr_simulator.simulator import Simulator
+
+from tests.conftest import HOUSES
+
+HOUSE = HOUSES / "procthor_kitchen_living_mq8.json"  # a tuning house
+TINY = Architecture(widths=(4, 8, 8, 8), decoder_width=4)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("dataset")
+    perception_dataset.build([HOUSE], views_per_house=4, seed=0, out=out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def weights(dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("weights") / "tiny.pt"
+    train(dataset, out, epochs=1, seed=0, batch_size=2, validation=[], arch=TINY)
+    return out
+
+
+@pytest.fixture(scope="module")
+def views():
+    sim = Simulator(robot_id="learned-test")
+    try:
+        sim.load_house(HouseRef(house_id=HOUSE.stem, path=str(HOUSE)))
+        pose = sim.ground_truth.sample_poses(1, seed=2)[0]
+        yield sim.views_at(pose.x, pose.z, episode_id="learned", viewpoint=0)
+    finally:
+        sim.close()
+
+
+def test_the_dataset_holds_views_masks_and_labels_at_the_networks_resolution(dataset):
+    manifest = json.loads((dataset / "manifest.json").read_text())
+    assert manifest["views"] == 4 and manifest["classes"] == list(CLASSES) and manifest["seed"] == 0
+    assert [h["house_id"] for h in manifest["houses"]] == [HOUSE.stem]
+    with np.load(dataset / manifest["houses"][0]["file"]) as shard:
+        rgb, depth, ids, classes = shard["rgb"], shard["depth"], shard["instances"], shard["classes"]
+    assert rgb.shape == (4, 240 // SCALE, 320 // SCALE, 3) and rgb.dtype == np.uint8
+    assert depth.shape == ids.shape == classes.shape == (4, 120, 160)
+    # every labelled pixel belongs to an instance, and an instance has one class
+    assert not (classes[ids == 0]).any()
+    for i in np.unique(ids[classes > 0]):
+        assert len(np.unique(classes[ids == i])) == 1
+    assert sum(manifest["pixels_per_class"].values()) == int((classes > 0).sum())
+
+
+def test_report_houses_are_never_trained_on(tmp_path):
+    report = HOUSES / "procthor_4room_zg2.json"
+    with pytest.raises(ValueError, match="belongs to the report set"):
+        perception_dataset.build([report], views_per_house=1, seed=0, out=tmp_path)
+
+
+def test_the_cli_refuses_generated_report_seeds(tmp_path, capsys):
+    with pytest.raises(SystemExit) as stop:
+        perception_dataset.main(["--generated", "20-22", "--out", str(tmp_path)])
+    assert stop.value.code == 2 and "seeds [21, 22] make report houses" in capsys.readouterr().err
+    assert perception_dataset.parse_seeds("100-102,7") == [100, 101, 102, 7]
+
+
+def test_class_map_and_downsampling():
+    ids = np.array([[0, 1, 1, 2], [3, 3, 2, 2]], dtype=np.uint16)
+    classes = class_map(ids, {1: "Sofa", 2: "Window", 3: "NoSuchType"})
+    sofa = CLASSES.index("Sofa")
+    assert classes.tolist() == [[0, sofa, sofa, 0], [0, 0, 0, 0]]  # building parts and unknown types: background
+    rgb = np.arange(4 * 4 * 3, dtype=np.uint8).reshape(4, 4, 3)
+    assert downsample_rgb(rgb)[0, 0].tolist() == np.floor(rgb[:2, :2].reshape(-1, 3).mean(0) + 0.5).tolist()
+
+
+def test_training_is_seeded_and_resuming_reaches_the_same_weights(dataset, tmp_path):
+    whole, split = tmp_path / "whole.pt", tmp_path / "split.pt"
+    train(dataset, whole, epochs=2, seed=3, batch_size=2, validation=[], arch=TINY)
+    train(dataset, split, epochs=2, seed=3, batch_size=2, validation=[], arch=TINY, max_steps=3)
+    assert split.with_name("split.pt.ckpt").is_file()
+    record = train(dataset, split, epochs=2, seed=3, batch_size=2, validation=[], arch=TINY, resume=True)
+    assert record["steps"] == 4 and len(record["history"]) == 2
+    a, b = (torch.load(p, weights_only=True)["state_dict"] for p in (whole, split))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(ValueError, match="made with other arguments"):
+        train(dataset, split, epochs=3, seed=3, batch_size=2, validation=[], arch=TINY, resume=True)
+
+
+def test_folding_batchnorm_keeps_the_function():
+    torch.manual_seed(0)
+    net = SegmentationNet(TINY)
+    for module in net.modules():
+        if isinstance(module, torch.nn.BatchNorm2d):
+            module.running_mean.uniform_(-1, 1)
+            module.running_var.uniform_(0.5, 2)
+            module.weight.data.uniform_(0.5, 2)
+    x = torch.randn(2, 5, 24, 32)
+    with torch.inference_mode():
+        expected = net.eval()(x)
+        assert torch.allclose(fold_batchnorm(net)(x), expected, atol=1e-5)
+
+
+def test_components_split_at_depth_steps_and_score_their_mean_confidence():
+    classes = np.zeros((6, 10), dtype=np.int64)
+    classes[1:5, 1:9] = 7  # one blob of one class ...
+    depth = np.full((6, 10), 2.0, dtype=np.float32)
+    depth[:, 5:] = 3.0  # ... whose right half lies a metre behind
+    confidence = np.where(classes > 0, 0.9, 0.2).astype(np.float32)
+    confidence[1:5, 1:5] = 0.7
+    labels, kinds, scores = extract(classes, confidence, depth, InstanceConfig(min_area=4))
+    assert kinds == [7, 7] and len(np.unique(labels)) == 3
+    assert sorted(round(s, 3) for s in scores) == [0.7, 0.9]
+    assert labels[1, 1] != labels[1, 8] and labels[1, 5] > 0  # the step's rim joins one of them
+    flat = np.full((6, 10), 2.0, dtype=np.float32)
+    assert extract(classes, confidence, flat, InstanceConfig(min_area=4))[1] == [7]
+    assert extract(classes, confidence, flat, InstanceConfig(min_area=33))[1] == []
+    assert extract(classes, confidence, flat, InstanceConfig(min_score=0.85))[1] == []
+
+
+def test_the_detector_never_reads_the_instance_layer(weights, views):
+    detector = build_detector(PerceptionConfig(detector="learned", learned=LearnedConfig(weights=str(weights),
+                                                                                          min_score=0.0)))
+    assert isinstance(detector, LearnedDetector)
+    found, masks = detector.detect_with_masks(views)
+    blank = views.model_copy(update={"views": [v.model_copy(update={"instances": None, "instance_labels": {}})
+                                               for v in views.views]})
+    assert detector.detect(blank) == found
+    assert found.detector.startswith("learned:") and len(found.views) == 8
+    assert sum(len(v.detections) for v in found.views) > 0, "min_score 0 keeps every component"
+    for view, view_masks in zip(found.views, masks):
+        assert len(view_masks) == len(view.detections)
+        scores = [d.score for d in view.detections]
+        assert scores == sorted(scores, reverse=True)
+        for d, mask in zip(view.detections, view_masks):
+            rows, cols = np.nonzero(mask)
+            assert d.pixel_area == mask.sum() and d.box == (cols.min(), rows.min(), cols.max() + 1, rows.max() + 1)
+            assert d.label in LABELS.values()
+
+
+def test_the_shipped_weights_load_and_detect(views):
+    path = shipped_weights()
+    assert path.is_file() and path.stat().st_size <= 20 * 2**20
+    net, record = load_network(path)
+    assert record["seed"] == 0 and record["dataset_views"] > 1000
+    assert (path.parent / "MODEL_CARD.md").is_file()
+    detector = build_detector(PerceptionConfig(detector="learned"))
+    assert detector.detect(views) == detector.detect(views)
+
+
+def test_a_weights_file_of_another_kind_is_refused(tmp_path):
+    bad = tmp_path / "bad.pt"
+    torch.save({"something": 1}, bad)
+    with pytest.raises(ValueError, match="not a weights file"):
+        load_network(bad)
+    with pytest.raises(ValueError, match="no weights file"):
+        load_network(tmp_path / "missing.pt")
+
+
+def test_average_precision():
+    assert average_precision([], 0) is None and average_precision([], 3) == 0.0
+    assert average_precision([(0.9, True), (0.8, True)], 2) == 1.0
+    # a false positive ranked first: precision 2/3 at full recall, interpolated back to recall 0
+    assert average_precision([(0.9, False), (0.8, True), (0.7, True)], 2) == pytest.approx(2 / 3, abs=1e-4)
+    assert average_precision([(0.9, True), (0.8, False)], 2) == pytest.approx(51 / 101, abs=1e-4)
+
+
+def test_the_dataset_reader_refuses_another_vocabulary(dataset, tmp_path):
+    manifest = json.loads((dataset / "manifest.json").read_text())
+    manifest["classes"] = manifest["classes"][:-1]
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match="class list"):
+        Dataset(tmp_path)
