@@ -26,9 +26,14 @@ def test_prints_precision_recall_per_type_and_the_median_localisation_error():
     assert 0.0 < report["precision"] <= 1.0 and 0.0 < report["recall"] < 1.0
     assert report["per_type"], "no type was seen"
     for row in report["per_type"].values():
-        assert set(row) == {"precision", "recall", "tp", "fp", "visible", "median_localisation_error_m"}
+        assert set(row) == {"precision", "recall", "ap50", "tp", "fp", "visible", "median_localisation_error_m"}
         assert row["recall"] is None or row["recall"] == round(row["tp"] / row["visible"], 4)
     assert sum(row["visible"] for row in report["per_type"].values()) == report["visible"]
+    assert report["iou"] == "mask" and list(report["by_range"]) == ["<2m", "2-4m", ">4m"]
+    assert sum(row["visible"] for rows in report["by_range"].values() for row in rows.values()) == report["visible"]
+    targets = report["targets_within_3m"]
+    assert set(targets) == {"all", "bed", "chair", "house plant", "sofa", "television", "toilet"}
+    assert targets["all"]["visible"] == sum(targets[t]["visible"] for t in targets if t != "all")
     again = run("--house", str(HOUSE), "--samples", "3", "--seed", "5")
     assert again.stdout == first.stdout
 
@@ -38,6 +43,7 @@ def test_the_perfect_detector_finds_exactly_the_visible_objects():
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
     assert report["precision"] == 1.0 and report["recall"] == 1.0 and report["false_positives"] == 0
+    assert all(row["ap50"] == 1.0 for row in report["per_type"].values())
     assert report["noise"]["half_recall_range_m"] == "inf"
 
 

@@ -190,3 +190,23 @@ def test_identical_seeds_give_identical_detections():
     assert detector(noise, seed=12).detect(message) != first
     assert detector(noise, seed=11).detect(with_episode(message, "episode-8", 3)).views != first.views
     assert detector(noise, seed=11).detect(with_episode(message, "episode-7", 4)).views != first.views
+
+
+def test_fitting_the_noise_model_recovers_the_model_that_made_the_records():
+    from lgr_perception.calibration import fit_noise_model
+    from lgr_perception.config import NoiseModel
+    from lgr_perception.noise import detection_probability
+
+    truth = NoiseModel(max_recall=0.85, half_recall_area_px=600.0, area_slope=1.2, half_recall_range_m=3.5,
+                       range_scale_m=0.5)
+    rng = np.random.default_rng(0)
+    area = np.exp(rng.uniform(np.log(50), np.log(20000), 20000))
+    range_m = rng.uniform(0.3, 5.0, 20000)
+    detected = rng.random(20000) < detection_probability(truth, area, range_m)
+    fitted = fit_noise_model(area, range_m, detected, confused=8, lookalike_detections=100, false_positives=30,
+                             views=300)
+    assert fitted.name == "calibrated"
+    assert abs(fitted.max_recall - 0.85) < 0.03 and abs(fitted.half_recall_area_px - 600) < 60
+    assert abs(fitted.area_slope - 1.2) < 0.1 and abs(fitted.half_recall_range_m - 3.5) < 0.15
+    assert abs(fitted.range_scale_m - 0.5) < 0.1
+    assert fitted.confusion_rate == 0.08 and fitted.false_positives_per_view == 0.1

@@ -49,7 +49,10 @@ from lgr_common.errors import LgrError
 from lgr_common.messages import Detection, HouseRef, RobotPose, View
 from lgr_common.vocabulary import TARGET_TYPES, label_of
 from lgr_perception import PerceptionConfig, build_detector, noise_preset
-from lgr_perception.confusion import DETECTABLE_TYPES
+from lgr_perception.calibration import fit_noise_model
+from lgr_perception.config import LocalisationConfig
+from lgr_perception.confusion import CONFUSABLE, DETECTABLE_TYPES
+from lgr_perception.localisation import instance_pixels, localise
 from lgr_perception.segmentation import segment
 from lgr_simulator import planar
 from lgr_simulator.groundtruth import Instance
@@ -77,6 +80,11 @@ class Tally:
     errors: dict[str, list[float]] = field(default_factory=dict)
     views: int = 0
     without_position: int = 0
+    calibration: list[tuple[int, float, bool, bool, bool]] = field(default_factory=list)
+    """(pixel area, camera range m, found under any label, under a look-alike's label, the type
+    has look-alikes) of every visible instance: what `fit_noise_model` needs."""
+    unexplained: int = 0
+    """Detections that overlap no visible instance under any label (the noise model's false positives)."""
 
     def add_view(self, view: View, found: list[Detection], robot: RobotPose, min_area: int,
                  truth: dict[int, Instance], masks: list[np.ndarray] | None = None) -> None:
@@ -111,6 +119,38 @@ class Tally:
                 error = _footprint_distance(truth[int(instances.ids[best])], x, z)
                 self.errors.setdefault(detection.label, []).append(error)
         self.instances.extend(zip(labels, ranges, matched.tolist()))
+        self._calibration(view, found, masks, ids, instances, matched)
+
+    def _calibration(self, view: View, found: list[Detection], masks: list[np.ndarray] | None, ids: np.ndarray,
+                     instances, matched: np.ndarray) -> None:
+        """Which missed instances were found under another label, and which detections explain nothing."""
+        confused = np.zeros(len(instances), dtype=bool)
+        taken = matched.copy()
+        for j in sorted(range(len(found)), key=lambda j: -found[j].score):
+            ious = self._ious(found[j], None if masks is None else masks[j], ids, instances)
+            if len(ious) and ious.max() >= IOU_THRESHOLD:
+                k = int(np.argmax(ious))
+                if label_of(instances.types[k]) == found[j].label:
+                    continue  # a true positive (or a duplicate of one)
+                if not taken[k]:
+                    taken[k] = confused[k] = True
+                continue
+            self.unexplained += 1
+        depth = imaging.decode_depth(view.depth)
+        config = LocalisationConfig()
+        region, rows, cols = instance_pixels(ids, depth, instances, config)
+        located = localise(region, rows, cols, len(instances), depth, view.intrinsics,
+                           np.asarray(view.camera_to_world, dtype=np.float64).reshape(4, 4), config)
+        for k in range(len(instances)):
+            self.calibration.append((int(instances.area[k]), float(located.ranges[k]), bool(matched[k] or confused[k]),
+                                     bool(confused[k]), instances.types[k] in CONFUSABLE))
+
+    def fitted_noise(self) -> dict:
+        """The `semantic` error model fitted to these errors (`lgr_perception.calibration`)."""
+        area, range_m, found, confused, lookalike = (np.array(c) for c in zip(*self.calibration))
+        noise = fit_noise_model(area, range_m, found, int(confused.sum()), int((found & lookalike).sum()),
+                                self.unexplained, self.views)
+        return {k: v for k, v in asdict(noise).items()}
 
     @staticmethod
     def _ious(detection: Detection, mask: np.ndarray | None, ids: np.ndarray, instances) -> np.ndarray:
@@ -201,8 +241,9 @@ def evaluate(house: str | Path, samples: int, seed: int, config: PerceptionConfi
 
 
 def evaluate_houses(houses: list[Path], samples: int, seed: int, config: PerceptionConfig,
-                    simulator: Simulator | None = None) -> dict:
-    """One report pooled over `samples` viewpoints of each house."""
+                    simulator: Simulator | None = None, fit_noise: bool = False) -> dict:
+    """One report pooled over `samples` viewpoints of each house; with `fit_noise`, the
+    `semantic` error model fitted to the detector's errors (`fitted_noise`)."""
     sim = simulator or Simulator(robot_id="perception-eval")
     detector = build_detector(config)
     with_masks = getattr(detector, "detect_with_masks", None)
@@ -231,7 +272,8 @@ def evaluate_houses(houses: list[Path], samples: int, seed: int, config: Percept
         "samples": total, "views": tally.views, "seed": seed, "detector": name,
         "noise": {k: v if not isinstance(v, float) or math.isfinite(v) else str(v) for k, v in asdict(config.noise).items()},
         "iou_threshold": IOU_THRESHOLD, "iou": "mask" if with_masks else "box",
-        "ms_per_message": round(1000 * seconds / max(total, 1), 1), **tally.report(),
+        "detect_ms_per_message": round(1000 * seconds / max(total, 1), 1), **tally.report(),
+        **({"fitted_noise": tally.fitted_noise()} if fit_noise else {}),
     }
 
 
@@ -248,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise", choices=["default", "perfect"], default="default",
                         help="the noise model preset (default: default)")
     parser.add_argument("--detector", default="semantic", help="the detector to evaluate (default: semantic)")
+    parser.add_argument("--fit-noise", action="store_true",
+                        help="also fit the semantic detector's error model to this detector's errors")
     args = parser.parse_args(argv)
     if args.samples < 1 or args.seed < 0:
         parser.error("--samples must be >= 1 and --seed >= 0")
@@ -259,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("give --house FILE or --set NAME")
     config = PerceptionConfig(detector=args.detector, seed=args.seed, noise=noise_preset(args.noise))
     try:
-        report = evaluate_houses(houses, args.samples, args.seed, config)
+        report = evaluate_houses(houses, args.samples, args.seed, config, fit_noise=args.fit_noise)
     except (LgrError, ValueError) as exc:
         print(f"lgr perception eval: {exc}", file=sys.stderr)
         return 1

@@ -120,7 +120,7 @@ def _progress(step: int, total: int, loss: float, started: float, epoch: int) ->
 
 def train(data_dir: Path, out: Path, epochs: int, seed: int, batch_size: int = 16, lr: float = 3e-3,
           validation: list[str] | None = None, resume: bool = False, checkpoint_every: int = 100,
-          threads: int = 2, arch: Architecture | None = None, max_steps: int | None = None) -> dict:
+          threads: int = 1, arch: Architecture | None = None, max_steps: int | None = None) -> dict:
     """Train and write `out`; returns the training record. `max_steps` stops early (tests)."""
     torch.set_num_threads(threads)
     torch.manual_seed(seed)
@@ -221,7 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--lr", type=float, default=3e-3)
     parser.add_argument("--validation", nargs="*", default=None, help="house ids held out (default: the last two)")
-    parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch threads (default 1: on the shared 2-core machine 2 threads ran 2.5x slower)")
     parser.add_argument("--checkpoint-every", type=int, default=100, help="steps between checkpoints")
     parser.add_argument("--resume", action="store_true", help="continue from FILE.ckpt")
     parser.add_argument("--max-steps", type=int, default=None, help=argparse.SUPPRESS)
