@@ -48,7 +48,7 @@ from lgr_common import imaging
 from lgr_common.errors import LgrError
 from lgr_common.messages import Detection, HouseRef, RobotPose, View
 from lgr_common.vocabulary import TARGET_TYPES, label_of
-from lgr_perception import PerceptionConfig, build_detector, noise_preset
+from lgr_perception import LearnedConfig, PerceptionConfig, build_detector, noise_preset
 from lgr_perception.calibration import fit_noise_model
 from lgr_perception.config import LocalisationConfig
 from lgr_perception.confusion import CONFUSABLE, DETECTABLE_TYPES
@@ -290,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise", choices=["default", "perfect"], default="default",
                         help="the noise model preset (default: default)")
     parser.add_argument("--detector", default="semantic", help="the detector to evaluate (default: semantic)")
+    parser.add_argument("--weights", type=Path, default=None,
+                        help="the learned detector's weights file (default: the shipped ones)")
     parser.add_argument("--fit-noise", action="store_true",
                         help="also fit the semantic detector's error model to this detector's errors")
     args = parser.parse_args(argv)
@@ -301,7 +303,8 @@ def main(argv: list[str] | None = None) -> int:
     houses = list(args.house) + (house_files(args.set, args.generated_dir) if args.set else [])
     if not houses:
         parser.error("give --house FILE or --set NAME")
-    config = PerceptionConfig(detector=args.detector, seed=args.seed, noise=noise_preset(args.noise))
+    learned = LearnedConfig(weights=str(args.weights) if args.weights else "")
+    config = PerceptionConfig(detector=args.detector, seed=args.seed, noise=noise_preset(args.noise), learned=learned)
     try:
         report = evaluate_houses(houses, args.samples, args.seed, config, fit_noise=args.fit_noise)
     except (LgrError, ValueError) as exc:

@@ -4,9 +4,8 @@
     lgr perception train --data DIR --out FILE --epochs E --seed S [--resume] [--batch 16] [--lr 3e-3]
 
 Loss: per-pixel cross-entropy at the network's output resolution (80x60: the dataset's class
-maps at 160x120 sampled every 2nd pixel), classes weighted by
-(median class frequency / frequency) ** 0.5, clipped to [0.2, 10] (background is most of the
-pixels; without it, small objects drown). Augmentation: horizontal flips and a per-image gain
+maps at 160x120 sampled every 2nd pixel), classes weighted by 1 / ln(1.1 + frequency)
+(`class_weights`: background is most of the pixels; without it, objects drown). Augmentation: horizontal flips and a per-image gain
 and bias on RGB, drawn from the seed. AdamW with a one-cycle schedule. The houses listed in
 `--validation` (default: the last two of the manifest) are held out and scored after every
 epoch (pixel accuracy, mean IoU over the classes present).
@@ -63,15 +62,14 @@ class Dataset:
         return len(self.rgb)
 
 
-def class_weights(classes: np.ndarray, power: float = 0.5, low: float = 0.2, high: float = 10.0) -> np.ndarray:
+def class_weights(classes: np.ndarray, c: float = 1.1) -> np.ndarray:
+    """ENet's weighting, 1 / ln(c + frequency): every object class weighs about the same (9.6 at
+    1 % of the pixels, 10.5 at 0.001 %) and background (~80 %) about 1.6, a sixth. (A median-
+    frequency weighting gave the many rare small classes the weight and left sofas and chairs
+    at background's: after 2.5 epochs 66 % of object pixels were still called background.)"""
     counts = np.bincount(classes.ravel(), minlength=len(CLASSES)).astype(np.float64)
     freq = counts / max(counts.sum(), 1.0)
-    present = freq > 0
-    weights = np.ones(len(CLASSES))
-    if present.any():
-        median = np.median(freq[present])
-        weights[present] = np.clip((median / freq[present]) ** power, low, high)
-    return weights.astype(np.float32)
+    return (1.0 / np.log(c + freq)).astype(np.float32)
 
 
 def batch(data: Dataset, index: np.ndarray, rng: np.random.Generator | None) -> tuple[torch.Tensor, torch.Tensor]:
