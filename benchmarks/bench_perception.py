@@ -9,11 +9,12 @@ alone, the floor both share. Target: a few ms per message, below the peer.
 
 The `learned` detector (a network on RGB and depth, the shipped weights) is timed in the same
 turns: decode of the RGB and depth PNGs, one batched forward pass over the 8 views on the torch
-threads it is given (2), instances, localisation. Goal: <= 150 ms per message on 2 cores.
+threads it is given (`LGR_PERCEPTION_THREADS`, default 2), instances, localisation. Goal: <= 150 ms per message on 2 cores.
 """
 
 from __future__ import annotations
 
+import os
 import statistics
 import sys
 from collections.abc import Callable
@@ -26,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 from lgr_common import imaging
 from lgr_common.messages import EpisodesQuery, HouseRef, ResetCommand, ViewsMessage
-from lgr_perception import PerceptionConfig, build_detector
+from lgr_perception import LearnedConfig, PerceptionConfig, build_detector
 from lgr_perception.confusion import DETECTABLE_TYPES
 
 from benchmarks.common import emit, log, median_ms
@@ -112,7 +113,8 @@ def main() -> None:
     log(f"{len(messages)} messages, {instances / (8 * len(messages)):.1f} labelled instances per view")
     detector = build_detector(PerceptionConfig())
 
-    learned = build_detector(PerceptionConfig(detector="learned"))
+    threads = int(os.environ.get("LGR_PERCEPTION_THREADS", "2"))
+    learned = build_detector(PerceptionConfig(detector="learned", learned=LearnedConfig(threads=threads)))
 
     # Interleaved, so that the load of the shared machine falls on all of them alike.
     times = interleaved_ms({"ours": detector.detect, "peer": scipy_peer, "floor": decode_only,
