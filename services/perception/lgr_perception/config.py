@@ -118,8 +118,13 @@ class LearnedConfig:
     threads: int = 2
     """Upper bound on torch's intra-op threads (set process-wide when the detector is built)."""
     min_score: float = 0.5
+    grouping: str = "class"
+    """How pixels become instances: `class` (components per class) or `objects` (components of
+    all object pixels, labelled by their majority class); `lgr_perception.learned.instances`."""
 
     def __post_init__(self) -> None:
+        if self.grouping not in ("class", "objects"):
+            raise ValueError(f"learned.grouping must be class or objects, got {self.grouping!r}")
         if self.threads < 1:
             raise ValueError(f"learned.threads must be >= 1, got {self.threads}")
         if not 0.0 <= self.min_score <= 1.0:

@@ -39,6 +39,7 @@ class PerceptionSettings(LgrSettings):
     perception_weights: str = ""
     perception_threads: int = 2
     perception_min_score: float = 0.5
+    perception_grouping: str = "class"
 
     def check(self) -> None:
         self.config()
@@ -48,6 +49,6 @@ class PerceptionSettings(LgrSettings):
         overrides = {name: getattr(self, f"perception_{name}") for name in NOISE_PARAMETERS}
         noise = noise_preset(self.perception_noise).replace(**overrides)
         learned = LearnedConfig(weights=self.perception_weights, threads=self.perception_threads,
-                                min_score=self.perception_min_score)
+                                min_score=self.perception_min_score, grouping=self.perception_grouping)
         return PerceptionConfig(detector=self.perception_detector, seed=self.perception_seed, noise=noise,
                                 learned=learned)

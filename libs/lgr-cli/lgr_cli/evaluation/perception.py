@@ -292,6 +292,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--detector", default="semantic", help="the detector to evaluate (default: semantic)")
     parser.add_argument("--weights", type=Path, default=None,
                         help="the learned detector's weights file (default: the shipped ones)")
+    parser.add_argument("--min-score", type=float, default=0.5, help="the learned detector's lowest score (default 0.5)")
+    parser.add_argument("--grouping", choices=["class", "objects"], default=None,
+                        help="the learned detector's instance grouping (default: its default)")
     parser.add_argument("--fit-noise", action="store_true",
                         help="also fit the semantic detector's error model to this detector's errors")
     args = parser.parse_args(argv)
@@ -303,7 +306,8 @@ def main(argv: list[str] | None = None) -> int:
     houses = list(args.house) + (house_files(args.set, args.generated_dir) if args.set else [])
     if not houses:
         parser.error("give --house FILE or --set NAME")
-    learned = LearnedConfig(weights=str(args.weights) if args.weights else "")
+    learned = LearnedConfig(weights=str(args.weights) if args.weights else "", min_score=args.min_score,
+                            **({"grouping": args.grouping} if args.grouping else {}))
     config = PerceptionConfig(detector=args.detector, seed=args.seed, noise=noise_preset(args.noise), learned=learned)
     try:
         report = evaluate_houses(houses, args.samples, args.seed, config, fit_noise=args.fit_noise)

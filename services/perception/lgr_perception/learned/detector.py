@@ -31,7 +31,7 @@ from lgr_common.vocabulary import label_of
 from lgr_perception.config import PerceptionConfig
 from lgr_perception.confusion import DETECTABLE_TYPES
 from lgr_perception.learned.inputs import CLASSES, SCALE, downsample_nearest, downsample_rgb, network_input
-from lgr_perception.learned.instances import InstanceConfig, extract
+from lgr_perception.learned.instances import InstanceConfig, extract, extract_objects
 from lgr_perception.learned.model import OUTPUT_STRIDE, Architecture, SegmentationNet, fold_batchnorm
 from lgr_perception.localisation import instance_pixels, localise
 from lgr_perception.segmentation import segment
@@ -72,7 +72,7 @@ class LearnedDetector:
         path = Path(learned.weights) if learned.weights else shipped_weights()
         self.network, self.training = load_network(path)
         self.weights_id = hashlib.sha256(path.read_bytes()).hexdigest()[:8]
-        self.instance_config = InstanceConfig(min_score=learned.min_score,
+        self.instance_config = InstanceConfig(min_score=learned.min_score, grouping=learned.grouping,
                                               min_area=max(1, config.noise.min_pixel_area // STRIDE**2))
         self.threads = learned.threads
         if torch.get_num_threads() > self.threads:
@@ -117,13 +117,19 @@ class LearnedDetector:
         depth = np.stack([downsample_nearest(d) for _, d in decoded])
         with torch.inference_mode():
             logits = self.network(torch.from_numpy(network_input(rgb, depth)))
+            if self.instance_config.grouping == "objects":
+                probabilities = torch.softmax(logits, dim=1).numpy()
+                return probabilities, probabilities
             top, classes = logits.max(dim=1)
             confidence = torch.exp(top - torch.logsumexp(logits, dim=1))
         return classes.numpy().astype(np.int64), confidence.numpy()
 
     def _instances(self, view: View, depth: np.ndarray, classes: np.ndarray, confidence: np.ndarray
                    ) -> tuple[list[Detection], list[np.ndarray]]:
-        small, kinds, scores = extract(classes, confidence, depth[::STRIDE, ::STRIDE], self.instance_config)
+        if self.instance_config.grouping == "objects":
+            small, kinds, scores = extract_objects(classes, depth[::STRIDE, ::STRIDE], self.instance_config)
+        else:
+            small, kinds, scores = extract(classes, confidence, depth[::STRIDE, ::STRIDE], self.instance_config)
         if not kinds:
             return [], []
         ids = np.repeat(np.repeat(small, STRIDE, axis=0), STRIDE, axis=1).astype(np.uint16)

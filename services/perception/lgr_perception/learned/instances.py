@@ -23,6 +23,9 @@ class InstanceConfig:
     min_area: int = 4
     """Pixels at the network's resolution (x SCALE**2 at the camera's)."""
     min_score: float = 0.5
+    grouping: str = "class"
+    """`class`: components of each class (`extract`); `objects`: components of all object pixels,
+    labelled by their majority class (`extract_objects`)."""
     depth_step_m: float = 0.15
     depth_step_fraction: float = 0.06
     """Neighbours differing in depth by more than max(depth_step_m, fraction x depth) are apart."""
@@ -81,3 +84,34 @@ def extract(classes: np.ndarray, confidence: np.ndarray, depth: np.ndarray, conf
         scores.extend(float(s) for s in mean[kept])
         np.maximum(out, lookup[components], out=out)
     return out, labels, scores
+
+
+def extract_objects(probabilities: np.ndarray, depth: np.ndarray, config: InstanceConfig
+                    ) -> tuple[np.ndarray, list[int], list[float]]:
+    """Like `extract`, but the components are those of the *object* pixels (arg-max not
+    background), whatever their class, split at depth steps; each takes the class with the most
+    probability summed over its pixels, and scores that class's mean probability. A weak network
+    that calls one chair half `Chair`, half `ArmChair` gives one instance, not two fragments.
+
+    `probabilities` (classes, h, w), class 0 = background."""
+    classes = probabilities.argmax(axis=0)
+    mask = classes > 0
+    out = np.zeros(classes.shape, dtype=np.int32)
+    components, n = ndimage.label(mask & ~depth_edges(depth, config), structure=_FOUR)
+    if n == 0:
+        return out, [], []
+    grown = ndimage.grey_dilation(components, footprint=_FOUR)
+    components = np.where(mask & (components == 0), grown, components)
+    flat = components.ravel()
+    inside = flat > 0
+    area = np.bincount(flat[inside], minlength=n + 1)[1:]
+    # summed probability of each class over each component: (n, classes)
+    sums = np.stack([np.bincount(flat[inside], weights=p.ravel()[inside], minlength=n + 1)[1:]
+                     for p in probabilities[1:]], axis=1)
+    best = sums.argmax(axis=1)
+    score = sums[np.arange(n), best] / np.maximum(area, 1)
+    kept = (area >= config.min_area) & (score >= config.min_score)
+    lookup = np.zeros(n + 1, dtype=np.int32)
+    lookup[1:][kept] = 1 + np.arange(int(kept.sum()))
+    out = lookup[components]
+    return out, [int(c) + 1 for c in best[kept]], [float(s) for s in score[kept]]
