@@ -34,6 +34,7 @@ from benchmarks.common import emit, log, median_ms
 
 HOUSES = ROOT / "data" / "houses"
 POSITIONS_PER_HOUSE = 12
+EXAMPLE_HOUSES = ("procthor_4room_mq1", "procthor_kitchen_living_mq8")
 DETECTABLE = frozenset(DETECTABLE_TYPES)
 
 
@@ -43,7 +44,7 @@ def rendered_messages() -> list[ViewsMessage]:
     sim = Simulator(robot_id="bench")
     messages = []
     try:
-        for path in sorted(HOUSES.glob("*.json")):
+        for path in (HOUSES / f"{h}.json" for h in EXAMPLE_HOUSES):
             ref = HouseRef(house_id=path.stem, path=str(path))
             start = sim.episodes(EpisodesQuery(house=ref, count=1, seed=0, min_geodesic_m=0.0)).episodes[0].start
             sim.reset(ResetCommand(episode_id="bench", house=ref, start=start)).raise_for_error()
@@ -118,7 +119,7 @@ def main() -> None:
 
     # Interleaved, so that the load of the shared machine falls on all of them alike.
     times = interleaved_ms({"ours": detector.detect, "peer": scipy_peer, "floor": decode_only,
-                            "learned": learned.detect}, messages, repeat=7)
+                            "learned": learned.detect}, messages, repeat=5)
     ours, peer, floor = times["ours"], times["peer"], times["floor"]
     detections = sum(len(v.detections) for m in messages for v in detector.detect(m).views)
     emit("perception_detect_8views", ours, "ms", "scipy.ndimage labelled stats", peer,

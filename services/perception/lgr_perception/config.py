@@ -70,6 +70,13 @@ NOISE_PRESETS: dict[str, NoiseModel] = {
         name="perfect", max_recall=1.0, half_recall_area_px=0.0, half_recall_range_m=math.inf,
         confusion_rate=0.0, false_positives_per_view=0.0, score_noise=0.0,
     ),
+    # Fitted to the shipped `learned` detector's errors on the tuning houses (`lgr perception eval
+    # --set tuning --samples 8 --seed 1 --detector learned --fit-noise`; README, "Recalibration"):
+    # the fast model that imitates the network, for evaluations that cannot afford it.
+    "learned": NoiseModel(
+        name="learned", max_recall=0.3677, half_recall_area_px=6139.8, area_slope=0.981,
+        half_recall_range_m=74.171, range_scale_m=2.111, confusion_rate=0.2778, false_positives_per_view=0.4531,
+    ),
 }
 
 

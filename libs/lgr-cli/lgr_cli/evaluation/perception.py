@@ -48,7 +48,7 @@ from lgr_common import imaging
 from lgr_common.errors import LgrError
 from lgr_common.messages import Detection, HouseRef, RobotPose, View
 from lgr_common.vocabulary import TARGET_TYPES, label_of
-from lgr_perception import LearnedConfig, PerceptionConfig, build_detector, noise_preset
+from lgr_perception import NOISE_PRESETS, LearnedConfig, PerceptionConfig, build_detector, noise_preset
 from lgr_perception.calibration import fit_noise_model
 from lgr_perception.config import LocalisationConfig
 from lgr_perception.confusion import CONFUSABLE, DETECTABLE_TYPES
@@ -287,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="where the set's generated houses are written")
     parser.add_argument("--samples", type=int, default=20, help="robot positions to sample (default 20)")
     parser.add_argument("--seed", type=int, default=0, help="seeds the positions and the detector's noise")
-    parser.add_argument("--noise", choices=["default", "perfect"], default="default",
+    parser.add_argument("--noise", choices=sorted(NOISE_PRESETS), default="default",
                         help="the noise model preset (default: default)")
     parser.add_argument("--detector", default="semantic", help="the detector to evaluate (default: semantic)")
     parser.add_argument("--weights", type=Path, default=None,
