@@ -9,7 +9,7 @@ alone, the floor both share. Target: a few ms per message, below the peer.
 
 The `learned` detector (a network on RGB and depth, the shipped weights) is timed in the same
 turns: decode of the RGB and depth PNGs, one batched forward pass over the 8 views on the torch
-threads it is given (`LGR_PERCEPTION_THREADS`, default 2), instances, localisation. Goal: <= 150 ms per message on 2 cores.
+threads it is given (`LGR_PERCEPTION_THREADS`, default 1), instances, localisation. Goal: <= 150 ms per message on 2 cores.
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ def main() -> None:
     log(f"{len(messages)} messages, {instances / (8 * len(messages)):.1f} labelled instances per view")
     detector = build_detector(PerceptionConfig())
 
-    threads = int(os.environ.get("LGR_PERCEPTION_THREADS", "2"))
+    threads = int(os.environ.get("LGR_PERCEPTION_THREADS", "1"))
     learned = build_detector(PerceptionConfig(detector="learned", learned=LearnedConfig(threads=threads)))
 
     # Interleaved, so that the load of the shared machine falls on all of them alike.

@@ -122,8 +122,10 @@ class LearnedConfig:
 
     weights: str = ""
     """A weights file of `lgr perception train`; "" = the shipped ones (lgr_perception/learned/weights)."""
-    threads: int = 2
-    """Upper bound on torch's intra-op threads (set process-wide when the detector is built)."""
+    threads: int = 1
+    """Upper bound on torch's intra-op threads (set process-wide when the detector is built). 1:
+    on the shared 2-core machine 2 threads took 803 ms per 8-view message against 175 ms for 1
+    (OpenMP's threads wait on each other when the cores are oversubscribed)."""
     min_score: float = 0.5
     grouping: str = "class"
     """How pixels become instances: `class` (components per class) or `objects` (components of

@@ -37,7 +37,7 @@ class PerceptionSettings(LgrSettings):
     perception_score_noise: float | None = None
     # The `learned` detector (lgr_perception.config.LearnedConfig).
     perception_weights: str = ""
-    perception_threads: int = 2
+    perception_threads: int = 1
     perception_min_score: float = 0.5
     perception_grouping: str = "class"
 
