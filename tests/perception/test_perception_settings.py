@@ -32,7 +32,7 @@ def test_presets_and_overrides_from_the_environment(monkeypatch):
 
 
 @pytest.mark.parametrize("name,value,message", [
-    ("NOISE", "sloppy", "accepted values: default, perfect"),
+    ("NOISE", "sloppy", "accepted values: default, learned, perfect"),
     ("CONFUSION_RATE", "1.5", "noise.confusion_rate must lie in"),
     ("SEED", "-1", "seed must be >= 0"),
     ("MIN_PIXEL_AREA", "0", "noise.min_pixel_area must be >= 1"),

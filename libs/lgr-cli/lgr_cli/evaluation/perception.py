@@ -39,7 +39,6 @@ import argparse
 import json
 import math
 import sys
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -247,7 +246,7 @@ def evaluate_houses(houses: list[Path], samples: int, seed: int, config: Percept
     sim = simulator or Simulator(robot_id="perception-eval")
     detector = build_detector(config)
     with_masks = getattr(detector, "detect_with_masks", None)
-    tally, name, total, seconds = Tally(), config.detector, 0, 0.0
+    tally, name, total = Tally(), config.detector, 0
     try:
         for path in houses:
             ref = HouseRef(house_id=path.stem, path=str(path.resolve()))
@@ -257,9 +256,7 @@ def evaluate_houses(houses: list[Path], samples: int, seed: int, config: Percept
             total += len(poses)
             for i, pose in enumerate(poses):
                 views = sim.views_at(pose.x, pose.z, episode_id=f"perception-eval-s{seed}", viewpoint=i)
-                started = time.perf_counter()
                 detections, masks = with_masks(views) if with_masks else (detector.detect(views), None)
-                seconds += time.perf_counter() - started
                 name = detections.detector
                 for k, (view, found) in enumerate(zip(views.views, detections.views, strict=True)):
                     tally.add_view(view, found.detections, views.pose, config.noise.min_pixel_area, truth,
@@ -272,7 +269,7 @@ def evaluate_houses(houses: list[Path], samples: int, seed: int, config: Percept
         "samples": total, "views": tally.views, "seed": seed, "detector": name,
         "noise": {k: v if not isinstance(v, float) or math.isfinite(v) else str(v) for k, v in asdict(config.noise).items()},
         "iou_threshold": IOU_THRESHOLD, "iou": "mask" if with_masks else "box",
-        "detect_ms_per_message": round(1000 * seconds / max(total, 1), 1), **tally.report(),
+        **tally.report(),
         **({"fitted_noise": tally.fitted_noise()} if fit_noise else {}),
     }
 
