@@ -49,3 +49,16 @@ def test_the_core_config_validates_itself():
     with pytest.raises(ValueError, match="noise.max_recall"):
         NoiseModel(max_recall=2.0)
     assert noise_preset("default").replace() is noise_preset("default")
+
+
+def test_the_learned_detectors_settings_reach_its_config(monkeypatch):
+    monkeypatch.setenv("LGR_PERCEPTION_DETECTOR", "learned")
+    monkeypatch.setenv("LGR_PERCEPTION_THREADS", "3")
+    monkeypatch.setenv("LGR_PERCEPTION_MIN_SCORE", "0.4")
+    monkeypatch.setenv("LGR_PERCEPTION_GROUPING", "objects")
+    config = PerceptionSettings().config()
+    assert config.detector == "learned"
+    assert (config.learned.threads, config.learned.min_score, config.learned.grouping) == (3, 0.4, "objects")
+    monkeypatch.setenv("LGR_PERCEPTION_GROUPING", "pixels")
+    with pytest.raises(ValueError, match="learned.grouping must be class or objects"):
+        PerceptionSettings().config()
