@@ -6,10 +6,15 @@ Peer: the same work done the usual way with scipy.ndimage's labelled statistics 
 for boxes, `sum_labels` for areas, `median` and `mean` per label for the central depth band and
 its back-projected centroid), after the same PNG decode. A third line gives the PNG decode
 alone, the floor both share. Target: a few ms per message, below the peer.
+
+The `learned` detector (a network on RGB and depth, the shipped weights) is timed in the same
+turns: decode of the RGB and depth PNGs, one batched forward pass over the 8 views on the torch
+threads it is given (`LGR_PERCEPTION_THREADS`, default 1), instances, localisation. Goal: <= 150 ms per message on 2 cores.
 """
 
 from __future__ import annotations
 
+import os
 import statistics
 import sys
 from collections.abc import Callable
@@ -22,13 +27,14 @@ sys.path.insert(0, str(ROOT))
 
 from lgr_common import imaging
 from lgr_common.messages import EpisodesQuery, HouseRef, ResetCommand, ViewsMessage
-from lgr_perception import PerceptionConfig, build_detector
+from lgr_perception import LearnedConfig, PerceptionConfig, build_detector
 from lgr_perception.confusion import DETECTABLE_TYPES
 
 from benchmarks.common import emit, log, median_ms
 
 HOUSES = ROOT / "data" / "houses"
 POSITIONS_PER_HOUSE = 12
+EXAMPLE_HOUSES = ("procthor_4room_mq1", "procthor_kitchen_living_mq8")
 DETECTABLE = frozenset(DETECTABLE_TYPES)
 
 
@@ -38,7 +44,7 @@ def rendered_messages() -> list[ViewsMessage]:
     sim = Simulator(robot_id="bench")
     messages = []
     try:
-        for path in sorted(HOUSES.glob("*.json")):
+        for path in (HOUSES / f"{h}.json" for h in EXAMPLE_HOUSES):
             ref = HouseRef(house_id=path.stem, path=str(path))
             start = sim.episodes(EpisodesQuery(house=ref, count=1, seed=0, min_geodesic_m=0.0)).episodes[0].start
             sim.reset(ResetCommand(episode_id="bench", house=ref, start=start)).raise_for_error()
@@ -108,13 +114,20 @@ def main() -> None:
     log(f"{len(messages)} messages, {instances / (8 * len(messages)):.1f} labelled instances per view")
     detector = build_detector(PerceptionConfig())
 
-    # Interleaved, so that the load of the shared machine falls on all three alike.
-    times = interleaved_ms({"ours": detector.detect, "peer": scipy_peer, "floor": decode_only}, messages)
+    threads = int(os.environ.get("LGR_PERCEPTION_THREADS", "1"))
+    learned = build_detector(PerceptionConfig(detector="learned", learned=LearnedConfig(threads=threads)))
+
+    # Interleaved, so that the load of the shared machine falls on all of them alike.
+    times = interleaved_ms({"ours": detector.detect, "peer": scipy_peer, "floor": decode_only,
+                            "learned": learned.detect}, messages, repeat=5)
     ours, peer, floor = times["ours"], times["peer"], times["floor"]
     detections = sum(len(v.detections) for m in messages for v in detector.detect(m).views)
     emit("perception_detect_8views", ours, "ms", "scipy.ndimage labelled stats", peer,
          detections_per_message=round(detections / len(messages), 1))
     emit("perception_png_decode_8views", floor, "ms", "semantic detector (decode included)", ours)
+    found = sum(len(v.detections) for m in messages for v in learned.detect(m).views)
+    emit("perception_learned_8views", times["learned"], "ms", "semantic detector (same run)", ours,
+         detections_per_message=round(found / len(messages), 1), torch_threads=learned.threads, goal_ms=150)
 
 
 if __name__ == "__main__":

@@ -70,6 +70,13 @@ NOISE_PRESETS: dict[str, NoiseModel] = {
         name="perfect", max_recall=1.0, half_recall_area_px=0.0, half_recall_range_m=math.inf,
         confusion_rate=0.0, false_positives_per_view=0.0, score_noise=0.0,
     ),
+    # Fitted to the shipped `learned` detector's errors on the tuning houses (`lgr perception eval
+    # --set tuning --samples 8 --seed 1 --detector learned --fit-noise`; README, "Recalibration"):
+    # the fast model that imitates the network, for evaluations that cannot afford it.
+    "learned": NoiseModel(
+        name="learned", max_recall=0.3677, half_recall_area_px=6139.8, area_slope=0.981,
+        half_recall_range_m=74.171, range_scale_m=2.111, confusion_rate=0.2778, false_positives_per_view=0.4531,
+    ),
 }
 
 
@@ -109,6 +116,31 @@ class LocalisationConfig:
 
 
 @dataclass(frozen=True)
+class LearnedConfig:
+    """The `learned` detector (`lgr_perception.learned`): which weights, how many torch threads,
+    the lowest score reported."""
+
+    weights: str = ""
+    """A weights file of `lgr perception train`; "" = the shipped ones (lgr_perception/learned/weights)."""
+    threads: int = 1
+    """Upper bound on torch's intra-op threads (set process-wide when the detector is built). 1:
+    on the shared 2-core machine 2 threads took 803 ms per 8-view message against 175 ms for 1
+    (OpenMP's threads wait on each other when the cores are oversubscribed)."""
+    min_score: float = 0.5
+    grouping: str = "class"
+    """How pixels become instances: `class` (components per class) or `objects` (components of
+    all object pixels, labelled by their majority class); `lgr_perception.learned.instances`."""
+
+    def __post_init__(self) -> None:
+        if self.grouping not in ("class", "objects"):
+            raise ValueError(f"learned.grouping must be class or objects, got {self.grouping!r}")
+        if self.threads < 1:
+            raise ValueError(f"learned.threads must be >= 1, got {self.threads}")
+        if not 0.0 <= self.min_score <= 1.0:
+            raise ValueError(f"learned.min_score must lie in [0, 1], got {self.min_score}")
+
+
+@dataclass(frozen=True)
 class PerceptionConfig:
     """Everything `build_detector` needs: the detector's name, the noise seed and models."""
 
@@ -116,6 +148,7 @@ class PerceptionConfig:
     seed: int = 0
     noise: NoiseModel = field(default_factory=NoiseModel)
     localisation: LocalisationConfig = field(default_factory=LocalisationConfig)
+    learned: LearnedConfig = field(default_factory=LearnedConfig)
 
     def __post_init__(self) -> None:
         if self.seed < 0:
