@@ -40,13 +40,15 @@ SIM_COMMANDS = ("reset", "capture", "move", "episodes", "judge")
 
 
 def mapper(command: str, robot: str = ANY_ROBOT) -> str:
-    """Mapper queryables: `snapshot` (full map state) and `feedback` (unreachable frontiers)."""
+    """Mapper queryables: `snapshot` (full map state), `feedback` (unreachable frontiers), and
+    MRID's `recall` (remembered objects of a type at a site), `absent` (a negative observation
+    reported by a robot) and `qom` (the query-based occupancy map of a type at a site)."""
     if command not in MAPPER_COMMANDS:
         raise ValueError(f"unknown mapper command {command!r}; expected one of {MAPPER_COMMANDS}")
     return f"{ROOT}/{robot}/mapper/{command}"
 
 
-MAPPER_COMMANDS = ("snapshot", "feedback")
+MAPPER_COMMANDS = ("snapshot", "feedback", "recall", "absent", "qom")
 
 
 def navigator(command: str, robot: str = ANY_ROBOT) -> str:

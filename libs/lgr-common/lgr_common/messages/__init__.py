@@ -28,6 +28,16 @@ from lgr_common.messages.mapping import (
     SnapshotQuery,
     ViewpointRanking,
 )
+from lgr_common.messages.memory import (
+    AbsenceReport,
+    FoundBy,
+    Qom,
+    QomQuery,
+    RecallQuery,
+    RecallResult,
+    RememberedObject,
+    RememberedView,
+)
 from lgr_common.messages.navigation import NavigateCommand, NavigateResult
 from lgr_common.messages.ranking import (
     MAX_CANDIDATES,
@@ -49,6 +59,7 @@ __all__ = [
     "ViewpointRanking",
     "MAX_CANDIDATES", "PAPER_ROOM_CATEGORIES", "ParseInfo", "RankCandidate", "RankRequest", "RankResponse",
     "reciprocal_rank",
+    "AbsenceReport", "FoundBy", "Qom", "QomQuery", "RecallQuery", "RecallResult", "RememberedObject", "RememberedView",
     "NavigateCommand", "NavigateResult",
     "Intrinsics", "PoseMessage", "RobotPose", "View", "ViewsMessage",
 ]

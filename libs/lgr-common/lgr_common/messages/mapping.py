@@ -117,3 +117,7 @@ class FrontierFeedback(Message):
     target: Annotated[str, Field(min_length=1, max_length=100)] | None = None
     """The episode's target ("toilet"): the navigator sends it once, before the first capture,
     so the mapper can ask the ranker; a feedback with a target for a new episode starts its map."""
+    site: Annotated[str, Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_.:\-]+$")] | None = None
+    """With the target: the site (house world frame) the episode runs in; the mapper then feeds
+    this episode's detections and negative observations into the site's MRID memory. None: no
+    memory is fed (the behaviour before MRID)."""

@@ -25,6 +25,9 @@ class NavigateCommand(Message):
     seed: int = 0
     max_viewpoints: Annotated[int, Field(ge=1)] = 40
     max_distance_m: Annotated[float, Field(gt=0)] = 200.0
+    site: Annotated[str, Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_.:\-]+$")] | None = None
+    """The site (house world frame) of the episode: MRID is asked first and fed with what the
+    robot sees. None: no memory, LGR alone (the behaviour before MRID)."""
 
 
 class NavigateResult(Result):
@@ -39,3 +42,11 @@ class NavigateResult(Result):
     final_pose: RobotPose | None = None
     trajectory: list[tuple[Finite, Finite]] = Field(default_factory=list)
     """Every pose the robot reached, in order (x, z)."""
+    found_by: Literal["memory", "lgr"] | None = None
+    """Which search the target was found by when the robot stopped at it (`target_reached`):
+    `memory` when MRID's remembered place led there, `lgr` for the mapless search (whatever the
+    subgoal policy); None otherwise."""
+    memory_tries: Annotated[int, Field(ge=0)] = 0
+    """Remembered places the robot drove to verify."""
+    memory_absent: Annotated[int, Field(ge=0)] = 0
+    """Of those, how many it found empty (reported to MRID as negative observations)."""
