@@ -74,6 +74,8 @@ class MapperCore:
         self.episode_id = episode_id
         self.target = target
         """The episode's target; without one no ranking is asked (the map is still built)."""
+        self.site: str | None = None
+        """The site (house world frame) whose MRID memory this episode feeds; None: none."""
         self.occupancy = OccupancyGrid(config)
         self.score_map = ScoreMap(fusion=config.score_fusion)
         self.frontiers = FrontierList(config)
@@ -243,6 +245,8 @@ class MapperCore:
             raise EpisodeError(f"feedback for episode {feedback.episode_id!r}; the map is of {self.episode_id!r}")
         if feedback.target is not None:
             self.target = feedback.target
+        if feedback.site is not None:
+            self.site = feedback.site
         if feedback.pose is not None:
             self.pose = feedback.pose
         self.mark_unreachable(feedback.unreachable)

@@ -44,6 +44,7 @@ class CoreSnapshot(Message):
     robot_id: str
     episode_id: str
     target: str | None
+    site: str | None = None
     viewpoints: int
     last_viewpoint: int | None
     pose: RobotPose
@@ -66,7 +67,7 @@ class CoreSnapshot(Message):
 def dump(core: MapperCore) -> bytes:
     frame = core.occupancy.frame
     snapshot = CoreSnapshot(
-        config=core.config.to_dict(), robot_id=core.robot_id, episode_id=core.episode_id, target=core.target,
+        config=core.config.to_dict(), robot_id=core.robot_id, episode_id=core.episode_id, target=core.target, site=core.site,
         viewpoints=core.viewpoints, last_viewpoint=core.last_viewpoint, pose=core.pose,
         grid_info=frame.info() if frame is not None else None,
         logodds=EncodedArray.from_numpy(core.occupancy.logodds),
@@ -91,6 +92,7 @@ def load(data: bytes) -> MapperCore:
     s = wire.decode(CoreSnapshot, data)
     config = MapperConfig.from_dict(s.config)
     core = MapperCore(config, s.robot_id, s.episode_id, target=s.target)
+    core.site = s.site
     frame = GridFrame.from_info(s.grid_info) if s.grid_info is not None else None
     core.occupancy = OccupancyGrid(config, frame, s.logodds.to_numpy().copy(), s.contact.to_numpy().astype(bool))
     values = s.score_map.to_numpy().copy()

@@ -36,6 +36,17 @@ class NavigatorConfig:
     high objects (a television on a wall is out of the camera's view within ~3 m), so another
     look from elsewhere can still find the target. Shared by every policy."""
 
+    # Map-based search first (MRID; `map_search.py`), when the episode names a site.
+    memory_min_confidence: float = 0.7
+    """Remembered places less confident than this (MRID's sigmoid of the evidence) are not tried."""
+    memory_look_m: float = 2.0
+    """A remembered place is looked at from this far (a viewpoint on the way to it); not seen
+    from there, it is reported absent."""
+    memory_attempts: int = 2
+    """Remembered places tried (nearest first) before searching with LGR."""
+    memory_max_viewpoints: int = 12
+    """Viewpoints spent on one remembered place before it is given up (unreachable so far)."""
+
     # Planning.
     unknown_cost: float | None = None
     """Cost per metre of driving through unknown cells (>= 1), or None to treat them as blocked."""
@@ -89,5 +100,9 @@ class NavigatorConfig:
         if not self.verify_distances_m or any(d <= 0 for d in self.verify_distances_m) or \
                 list(self.verify_distances_m) != sorted(self.verify_distances_m, reverse=True):
             raise ValueError(f"verify_distances_m must be positive and decreasing, got {self.verify_distances_m}")
+        if not 0 <= self.memory_min_confidence <= 1 or self.memory_look_m <= 0 or self.memory_attempts < 0 \
+                or self.memory_max_viewpoints < 1:
+            raise ValueError("need 0 <= memory_min_confidence <= 1, memory_look_m > 0, memory_attempts >= 0, "
+                             "memory_max_viewpoints >= 1")
         if self.target_margin_m >= self.success_distance_m:
             raise ValueError("target_margin_m must be smaller than success_distance_m")

@@ -10,6 +10,12 @@ service), or fakes in tests:
     MapperPort.map_after(episode_id, viewpoint) -> MapState    (once that viewpoint is integrated)
     MapperPort.feedback(FrontierFeedback) -> MapState          (the target, once at the start; then
                                                                frontiers the navigator cannot reach)
+    MemoryPort.recall(RecallQuery) -> RecallResult             (MRID: where the target was seen at the site)
+    MemoryPort.absent(AbsenceReport) -> RecallResult           (a remembered place found empty)
+
+With a `site` in the command and a memory port, MRID is asked once before the first capture; a
+confident answer starts the map-based search (`map_search.py`), anything else (no answer, an
+error: the memory failing) leaves the episode to LGR alone, as without a site.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from typing import Protocol
 from lgr_common.errors import ContractError, LgrError, QueryTimeout
 from lgr_common.logs import log_context
 from lgr_common.messages import (
+    AbsenceReport,
     CaptureCommand,
     CaptureResult,
     FrontierFeedback,
@@ -29,6 +36,8 @@ from lgr_common.messages import (
     MoveResult,
     NavigateCommand,
     NavigateResult,
+    RecallQuery,
+    RecallResult,
     RobotPose,
 )
 from lgr_common.messages.navigation import StopReason
@@ -50,6 +59,11 @@ class MapperPort(Protocol):
     async def feedback(self, feedback: FrontierFeedback) -> MapState: ...
 
 
+class MemoryPort(Protocol):
+    async def recall(self, query: RecallQuery) -> RecallResult: ...
+    async def absent(self, report: AbsenceReport) -> RecallResult: ...
+
+
 class _Episode:
     """Book-keeping of one run: odometry, trajectory, counters."""
 
@@ -69,40 +83,71 @@ class _Episode:
     def budget_left_m(self) -> float:
         return self.command.max_distance_m - self.path_length_m
 
-    def result(self, stop: StopReason, target_seen: bool, error: LgrError | None = None) -> NavigateResult:
+    def result(self, stop: StopReason, navigator: Navigator | None, error: LgrError | None = None) -> NavigateResult:
+        search = navigator.map_search if navigator is not None else None
         return NavigateResult(
+            found_by=navigator.found_by if navigator is not None and stop == "target_reached" else None,
+            memory_tries=search.tries if search is not None else 0,
+            memory_absent=len(search.absent) if search is not None else 0,
             episode_id=self.command.episode_id, policy=self.command.policy, stop_reason=stop,
-            target_seen=target_seen, viewpoints=self.viewpoints, path_length_m=self.path_length_m,
+            target_seen=navigator.target_seen if navigator is not None else False, viewpoints=self.viewpoints, path_length_m=self.path_length_m,
             ranker_calls=self.ranker_calls, bumps=self.bumps, final_pose=self.pose, trajectory=self.trajectory,
             error=error.info() if error is not None else None,
         )
 
 
 async def run_episode(command: NavigateCommand, sim: SimulatorPort, mapper: MapperPort,
-                      config: NavigatorConfig) -> NavigateResult:
+                      config: NavigatorConfig, memory: MemoryPort | None = None) -> NavigateResult:
     """Drive one episode from the robot's current pose. Never raises for what the world does:
     a failed command ends the episode with `stop_reason="error"` and the error in the result."""
     episode = _Episode(command)
     try:
         policy = make_policy(command.policy, config)
     except ValueError as exc:
-        return episode.result("error", False, ContractError(str(exc), policy=command.policy))
+        return episode.result("error", None, ContractError(str(exc), policy=command.policy))
     navigator = Navigator(config, policy, command.target, command.episode_id, command.seed)
     with log_context(episode=command.episode_id):
         try:
-            stop = await _loop(episode, navigator, sim, mapper, config)
+            stop = await _loop(episode, navigator, sim, mapper, config, memory)
         except LgrError as exc:
             log.warning("episode ended by an error: %s", exc.message)
-            return episode.result("error", navigator.target_seen, exc)
-    log.info("episode done: %s after %d viewpoints, %.1f m", stop, episode.viewpoints, episode.path_length_m)
-    return episode.result(stop, navigator.target_seen)
+            return episode.result("error", navigator, exc)
+    log.info("episode done: %s after %d viewpoints, %.1f m%s", stop, episode.viewpoints, episode.path_length_m,
+             f", found by {navigator.found_by}" if stop == "target_reached" else "")
+    return episode.result(stop, navigator)
+
+
+async def _recall(command: NavigateCommand, memory: MemoryPort | None) -> RecallResult | None:
+    """MRID's answer for the episode's target, or None (no site, no memory, or it failed)."""
+    if command.site is None or memory is None:
+        return None
+    try:
+        return await memory.recall(RecallQuery(site=command.site, type=command.target))
+    except LgrError as exc:  # MRID failing is no reason to fail the search: LGR alone
+        log.warning("MRID did not answer (%s); searching with LGR alone", exc.message)
+        return None
+
+
+async def _report_absent(memory: MemoryPort | None, command: NavigateCommand, absent: list[int], viewpoint: int,
+                         robot_id: str) -> None:
+    if memory is None or command.site is None:
+        return
+    for object_id in absent:
+        try:
+            await memory.absent(AbsenceReport(site=command.site, type=command.target, object_id=object_id,
+                                              robot_id=robot_id, episode_id=command.episode_id, viewpoint=viewpoint))
+        except LgrError as exc:
+            log.warning("could not report remembered %s %d absent: %s", command.target, object_id, exc.message)
 
 
 async def _loop(episode: _Episode, navigator: Navigator, sim: SimulatorPort, mapper: MapperPort,
-                config: NavigatorConfig) -> StopReason:
+                config: NavigatorConfig, memory: MemoryPort | None = None) -> StopReason:
     command = episode.command
-    # The mapper learns the target (what it asks the ranker about) before the first viewpoint.
-    await mapper.feedback(FrontierFeedback(episode_id=command.episode_id, target=command.target))
+    # The mapper learns the target (what it asks the ranker about) before the first viewpoint,
+    # and the site whose memory this episode's views feed.
+    await mapper.feedback(FrontierFeedback(episode_id=command.episode_id, target=command.target,
+                                           site=command.site if memory is not None else None))
+    recalled = await _recall(command, memory)
     still = 0
     for viewpoint in range(command.max_viewpoints):
         with log_context(viewpoint=viewpoint):
@@ -116,7 +161,11 @@ async def _loop(episode: _Episode, navigator: Navigator, sim: SimulatorPort, map
             episode.viewpoints += 1
             state = await _map_of(command.episode_id, viewpoint, sim, mapper, config.map_retries)
             episode.ranker_calls = state.ranker_calls
+            if viewpoint == 0 and recalled is not None and recalled.confident:
+                navigator.remember(recalled.objects, (captured.pose.x, captured.pose.z))
             decision = navigator.decide(state, captured.pose)
+            if decision.absent:
+                await _report_absent(memory, command, decision.absent, viewpoint, state.robot_id)
             if decision.unreachable:
                 await _report(mapper, command.episode_id, decision.unreachable, captured.pose)
             if decision.stop is not None:

@@ -26,17 +26,18 @@ from typing import Literal
 import numpy as np
 
 from lgr_common.errors import PlanningError
-from lgr_common.messages import MapState, ObjectInstance, RobotPose
+from lgr_common.messages import FoundBy, MapState, ObjectInstance, RememberedObject, RobotPose
 from lgr_common.messages.navigation import StopReason
 
 from lgr_navigator.config import NavigatorConfig
 from lgr_navigator.costmap import CostMap, disk_cells
+from lgr_navigator.map_search import MapSearch
 from lgr_navigator.planning import Cell, DistanceField, GridPlanner, Path, simplify
 from lgr_navigator.policies import Candidate, PolicyContext, SubgoalPolicy
 
 log = logging.getLogger(__name__)
 
-SubgoalKind = Literal["frontier", "target", "verify", "approach", "lookout"]
+SubgoalKind = Literal["frontier", "target", "verify", "approach", "lookout", "recall"]
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,8 @@ class Decision:
     stop: StopReason | None = None
     unreachable: list[int] = field(default_factory=list)
     """Frontier ids found unreachable (or abandoned) while deciding, to report to the mapper."""
+    absent: list[int] = field(default_factory=list)
+    """Remembered places (MRID item ids) looked at and found empty, to report to MRID."""
 
 
 def policy_rng(seed: int, episode_id: str, viewpoint: int) -> np.random.Generator:
@@ -124,6 +127,17 @@ class Navigator:
         self.viewpoints_xz: list[tuple[float, float]] = []
         """Where the robot captured its viewpoints (lookouts keep away from them)."""
         self._state: MapState | None = None
+        self.map_search: MapSearch | None = None
+        """The map-based search of MRID's remembered places, while it lasts (`remember`)."""
+        self.found_by: FoundBy | None = None
+        """Which search was running when the target was first confirmed."""
+
+    def remember(self, objects: list[RememberedObject], xz: tuple[float, float]) -> None:
+        """MRID's confident answer: search the remembered places first (`map_search.py`)."""
+        self.map_search = MapSearch.start(self.config, objects, xz)
+        if self.map_search.searching:
+            log.info("MRID remembers %d place(s) of %s; trying the nearest first", len(self.map_search.places) + 1,
+                     self.target)
 
     # -- inputs from the episode loop -----------------------------------------------------------
     def add_contact(self, xz: tuple[float, float]) -> None:
@@ -157,23 +171,58 @@ class Navigator:
         confirmed = [o for o in targets if o.count >= self.config.target_min_detections]
         if targets:
             self.target_seen = True
+        search = self.map_search
         if confirmed:
+            if self.found_by is None:
+                self.found_by = "memory" if search is not None and search.searching else "lgr"
+            if search is not None:
+                search.stop()
             subgoal = self._target_subgoal(confirmed, costmap, field_)
             if subgoal is None:
                 subgoal = self._approach(confirmed, candidates, costmap, field_)
             return Decision(subgoal=subgoal, stop=None if subgoal else "no_frontier", unreachable=unreachable)
+        absent: list[int] = []
+        if search is not None and search.searching:
+            gone = search.look((pose.x, pose.z), targets)
+            if gone is not None:
+                log.info("remembered %s %d not there: reporting it, %s", self.target, gone,
+                         "next place" if search.searching else "searching with LGR")
+                absent.append(gone)
+            while search.searching:
+                subgoal = self._recall_subgoal(search, candidates, costmap, field_)
+                if subgoal is not None:
+                    return Decision(subgoal=subgoal, unreachable=unreachable, absent=absent)
+                log.info("remembered place (%.2f, %.2f) unreachable so far: giving it up", *search.place_xz)
+                search.give_up()
         if targets:
             subgoal = self._verify_subgoal(targets, costmap, field_)
             if subgoal is not None:
-                return Decision(subgoal=subgoal, unreachable=unreachable)
+                return Decision(subgoal=subgoal, unreachable=unreachable, absent=absent)
         rng = policy_rng(self.seed, self.episode_id, state.viewpoint)
         chosen, abandoned = self._choose(candidates, PolicyContext(state.ranking, rng))
         unreachable += abandoned
         if chosen is None:
             lookout = self._lookout(costmap, field_)
-            return Decision(subgoal=lookout, stop=None if lookout else "no_frontier", unreachable=unreachable)
+            return Decision(subgoal=lookout, stop=None if lookout else "no_frontier", unreachable=unreachable,
+                            absent=absent)
         subgoal = self._subgoal("frontier", chosen.goal, costmap, field_.path_to(chosen.goal), chosen.frontier.id)
-        return Decision(subgoal=subgoal, unreachable=unreachable)
+        return Decision(subgoal=subgoal, unreachable=unreachable, absent=absent)
+
+    def _recall_subgoal(self, search: MapSearch, candidates: list[Candidate], costmap: CostMap,
+                        field_: DistanceField) -> Subgoal | None:
+        """Towards the remembered place, cut where the path comes within `memory_look_m` of it
+        (the next viewpoint looks from there); while no cell near it is reachable on the map,
+        the frontier that best approaches it."""
+        place = search.as_instance()
+        subgoal = self._target_subgoal([place], costmap, field_)
+        if subgoal is None:
+            return self._approach([place], candidates, costmap, field_)
+        xs, zs = costmap.frame.to_world(subgoal.path.cells[:, 0], subgoal.path.cells[:, 1])
+        close = np.flatnonzero(np.hypot(xs - place.position[0], zs - place.position[2]) <= self.config.memory_look_m)
+        if len(close) == 0 or close[0] == 0:
+            return self._subgoal("recall", subgoal.goal, costmap, subgoal.path, None)
+        goal = (int(subgoal.path.cells[close[0], 0]), int(subgoal.path.cells[close[0], 1]))
+        return self._subgoal("recall", goal, costmap, field_.path_to(goal), None)
 
     def replan(self, subgoal: Subgoal, pose: RobotPose) -> Decision:
         """After a bumper stop: the same goal from the new pose, around the new contact."""

@@ -28,6 +28,10 @@ class NavigatorSettings(LgrSettings):
     navigator_verify_distances_m: tuple[Annotated[float, Field(gt=0)], ...] = _DEFAULTS.verify_distances_m
     """A JSON list in the environment: `LGR_NAVIGATOR_VERIFY_DISTANCES_M=[2.0,1.2]`."""
     navigator_lookout_spacing_m: Annotated[float, Field(gt=0)] | None = _DEFAULTS.lookout_spacing_m
+    navigator_memory_min_confidence: Annotated[float, Field(ge=0, le=1)] = _DEFAULTS.memory_min_confidence
+    navigator_memory_look_m: Annotated[float, Field(gt=0)] = _DEFAULTS.memory_look_m
+    navigator_memory_attempts: Annotated[int, Field(ge=0)] = _DEFAULTS.memory_attempts
+    navigator_memory_max_viewpoints: Annotated[int, Field(ge=1)] = _DEFAULTS.memory_max_viewpoints
     navigator_unknown_cost: Annotated[float, Field(ge=1)] | None = _DEFAULTS.unknown_cost
     navigator_fused_weight: WeightForm = _DEFAULTS.fused_weight
     navigator_fused_scale_m: Annotated[float, Field(gt=0)] = _DEFAULTS.fused_scale_m

@@ -86,8 +86,23 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                              "or a live viewer (rerun+http://HOST:PORT/proxy, web, spawn)")
     parser.add_argument("--record", metavar="FILE.mcap", type=Path, default=None,
                         help="record every message of every episode into an MCAP file (lgr replay, lgr contact-sheet)")
+    parser.add_argument("--sequence", type=int, default=0, metavar="N",
+                        help="MRID: E sequences of N queries per house (sequences.py); 0: single episodes")
+    parser.add_argument("--memory", default="on,off",
+                        help="--sequence: MRID memory on, off, or both (on,off; the default) on the same queries")
+    parser.add_argument("--move-prob", type=float, default=0.0, metavar="P",
+                        help="--sequence: each object moves to another plausible place with probability P between queries")
+    parser.add_argument("--robots", type=int, default=1, help="--sequence: robots taking turns (sharing the memory)")
     parser.add_argument("--log-level", default="WARNING")
     args = parser.parse_args(argv)
+    args.memory_modes = [m.strip() for m in args.memory.split(",") if m.strip()]
+    if args.sequence:
+        if args.sequence < 1 or args.robots < 1 or not 0 <= args.move_prob <= 1:
+            parser.error("--sequence and --robots must be >= 1, --move-prob in [0, 1]")
+        if not args.memory_modes or any(m not in ("on", "off") for m in args.memory_modes):
+            parser.error(f"--memory: on, off or on,off (got {args.memory!r})")
+        if args.mode != "inprocess" or args.jobs != 1 or args.resume or args.rerun or args.record:
+            parser.error("--sequence runs in process, one job, without --resume, --rerun or --record")
     if (args.rerun is not None or args.record is not None) and args.mode == "inprocess" and args.jobs > 1:
         parser.error("--rerun and --record record in-process episodes with --jobs 1 only (or use --mode services)")
     from lgr_navigator.policies import POLICIES as KNOWN
@@ -324,6 +339,17 @@ def main(argv: list[str] | None = None) -> int:
     setup_logging("eval", args.log_level)
     os.environ[PROFILE_ENV] = args.profile  # read by every in-process robot, workers included
     command = "lgr eval " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    if args.sequence:
+        from lgr_cli.evaluation import sequences
+
+        try:
+            results = asyncio.run(sequences.run(args, command))
+        except LgrError as exc:
+            print(f"lgr eval: {exc.message}", file=sys.stderr)
+            return 1
+        print(sequences.summary_markdown(results["summary"], results["meta"]))
+        print(f"results: {args.out / 'results.json'}\nsummary: {args.out / 'summary.md'}")
+        return 0
     journal = Journal(args.out / "episodes.jsonl", args.resume)
     progress = Progress(journal, args.policy_list)
     started = time.perf_counter()

@@ -30,6 +30,7 @@ from collections.abc import Callable
 from lgr_common import keys
 from lgr_common.errors import ContractError, EpisodeError
 from lgr_common.messages import (
+    AbsenceReport,
     CaptureCommand,
     CaptureResult,
     EpisodesQuery,
@@ -42,6 +43,8 @@ from lgr_common.messages import (
     MoveResult,
     NavigateCommand,
     NavigateResult,
+    RecallQuery,
+    RecallResult,
     ResetCommand,
     ResetResult,
     ViewsMessage,
@@ -60,8 +63,11 @@ Tap = Callable[[str, Message], None]
 class InProcessRobot:
     """One robot's simulator, detector, mapper and ranker, and the navigator driving them."""
 
-    def __init__(self, robot_id: str = "robot0", tap: Tap | None = None, renderer: str | None = None) -> None:
-        """`renderer` overrides LGR_SIM_RENDERER (`tiny` for a house whose EGL workers crash)."""
+    def __init__(self, robot_id: str = "robot0", tap: Tap | None = None, renderer: str | None = None,
+                 mrid=None) -> None:
+        """`renderer` overrides LGR_SIM_RENDERER (`tiny` for a house whose EGL workers crash);
+        `mrid` (an `lgr_mapper.mrid.Mrid`, shared by robots of a site) is the memory episodes
+        with a site feed and ask (`lgr eval --sequence`, `sequences.py`)."""
         # Imported here: a service package is only needed when this mode runs.
         from lgr_mapper.settings import MapperSettings
         from lgr_navigator.settings import NavigatorSettings
@@ -94,6 +100,9 @@ class InProcessRobot:
         self._variant = Variant("random")
         self._room_ranker = None  # built on the first room-oracle request
         self._room_lock = asyncio.Lock()
+        self.mrid = mrid
+        self.memory_time_s = 0.0
+        """Added to each viewpoint's simulated time for MRID's clock (set per query by sequences.py)."""
 
     @property
     def detector(self):
@@ -210,6 +219,8 @@ class InProcessRobot:
             raise EpisodeError(f"no map for episode {episode_id!r}: the target feedback starts it")
         detections = self.detector.detect(views)
         state = await process_viewpoint(self.core, views, detections, self.rank)
+        if self.mrid is not None:
+            await self.mrid.observe_viewpoint(self.core, views, detections, self.memory_time_s + views.time_s)
         if self.tap is not None:
             if detections is not None:
                 self.tap(keys.detections(self.robot_id), detections)
@@ -226,6 +237,13 @@ class InProcessRobot:
             self.core.on_pose(self.simulator.pose_message())
         return self.core.feedback(feedback)
 
+    # -- MemoryPort (MRID) ------------------------------------------------------------------------
+    async def recall(self, query: RecallQuery) -> RecallResult:
+        return await self.mrid.recall(query)
+
+    async def absent(self, report: AbsenceReport) -> RecallResult:
+        return await self.mrid.absent(report)
+
     # -- Backend --------------------------------------------------------------------------------
     async def episodes(self, query: EpisodesQuery) -> EpisodesResult:
         return self.simulator.episodes(query)
@@ -238,7 +256,8 @@ class InProcessRobot:
     async def navigate(self, command: NavigateCommand) -> NavigateResult:
         from lgr_navigator.episode import run_episode
 
-        return await run_episode(command, self, self, self.navigator_config)
+        return await run_episode(command, self, self, self.navigator_config,
+                                 memory=self if self.mrid is not None else None)
 
     async def judge(self, query: JudgeQuery) -> JudgeResult:
         return self.simulator.judge(query)

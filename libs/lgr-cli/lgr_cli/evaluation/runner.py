@@ -52,6 +52,8 @@ class EpisodeTask:
     max_distance_m: float = 200.0
     picture: str | None = None
     """Where to draw the final map (a PNG path), for a sample of episodes."""
+    site: str | None = None
+    """The MRID site the episode runs in (`--sequence` with `--memory on`); None: no memory."""
 
     @property
     def episode_id(self) -> str:
@@ -80,6 +82,16 @@ class EpisodeRecord:
     target_seen: bool
     bumps: int
     error: str | None = None
+    found_by: str | None = None
+    """`memory` or `lgr`: which search found the target (None when the robot did not stop at it)."""
+    # Set by `--sequence` runs (sequences.py); None otherwise.
+    query_index: int | None = None
+    """1-based position of the query in its sequence."""
+    sequence: int | None = None
+    memory: bool | None = None
+    robot: str | None = None
+    moved: int | None = None
+    """Objects moved since the previous query of the sequence."""
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -144,7 +156,7 @@ async def _run_once(backend: Backend, task: EpisodeTask) -> tuple[EpisodeRecord,
     else:
         navigate = await backend.navigate(NavigateCommand(
             episode_id=episode_id, target=spec.target, policy=variant.policy, seed=task.seed,
-            max_viewpoints=task.max_viewpoints, max_distance_m=task.max_distance_m))
+            max_viewpoints=task.max_viewpoints, max_distance_m=task.max_distance_m, site=task.site))
     judge = await backend.judge(JudgeQuery(episode_id=episode_id))
     wall_s = time.perf_counter() - started
     lost = next((f"{e.code.value}: {e.message}" for e in (navigate.error, judge.error)
@@ -164,7 +176,7 @@ async def _run_once(backend: Backend, task: EpisodeTask) -> tuple[EpisodeRecord,
         shortest_path_m=values["shortest_path_m"], viewpoints=int(values["viewpoints"]),
         ranker_calls=int(values["ranker_calls"]), wall_s=round(values["wall_s"], 3), soft_spl=values["soft_spl"],
         distance_to_success_m=values["distance_to_success_m"], stop_reason=navigate.stop_reason,
-        target_seen=navigate.target_seen, bumps=navigate.bumps, error=error,
+        target_seen=navigate.target_seen, bumps=navigate.bumps, error=error, found_by=navigate.found_by,
     ), lost, reset.error is None
 
 

@@ -104,6 +104,17 @@ class Mrid:
                 self._lgr.setdefault(site, {})[canonical_label(target)] = pool(frame, values, self.qom_config.resolution_m)
             await self._save(site)
 
+    async def observe_viewpoint(self, core, views: ViewsMessage, detections: DetectionsMessage | None,
+                                time: float) -> None:
+        """What the mapper runs after `process_viewpoint` of a core (a `MapperCore`) whose
+        episode names a site: the viewpoint, with the episode's fused score map as the target's
+        LGR layer. Nothing without a site."""
+        if core.site is None:
+            return
+        frame = core.occupancy.frame
+        score_map = (frame, core.score_map.fused()) if frame is not None and core.target is not None else None
+        await self.observe(core.site, views, detections, time, target=core.target, score_map=score_map)
+
     async def recall(self, query: RecallQuery) -> RecallResult:
         async with self._lock(query.site):
             memory = await self._load(query.site)

@@ -1,0 +1,233 @@
+"""`lgr eval --sequence N`: sequences of N queries in one site, with MRID's memory on or off.
+
+    lgr eval --house H … --episodes E --sequence N --memory on,off [--move-prob p] [--robots 2] \\
+             --policies lgr-fused --seed S --out DIR
+
+In each house, E sequences of N queries. A sequence is planned once, the same for every memory
+setting and policy, so they are compared pairwise:
+- query 1 runs in the house as it is; before each later query every object moves to another
+  plausible place with probability p (`lgr_simulator.rearrange`: floor objects to a free spot of
+  a room of a type they stand in, objects on receptacles onto another receptacle, all from the
+  house's own layout; the moves depend on (seed, house, sequence, query) only);
+- each query is an ObjectNav episode of that layout, sampled as every episode is (a random
+  reachable target type, a start at least 3 m from it; `GroundTruth.episodes`): the robot is
+  somewhere else of the house when the next request comes, never where the last search ended,
+  so memory on and off answer the same queries from the same starts;
+- with `--robots R` the queries are taken in turns by R robots (query k by robot k mod R),
+  sharing the sequence's site memory: what robot 0 recorded leads robot 1 (knowledge transfer).
+
+`--memory on`: every query names the sequence's site (`{house}-s{seed}-q{sequence}`), a fresh,
+empty MRID memory at the start of each sequence (`lgr_mapper.mrid.Mrid` over an in-memory store,
+the same class the mapper service runs over Redis): the robots feed it with every viewpoint and
+ask it first (map-based search, then LGR). `--memory off`: no site, LGR alone (today's episode).
+
+Writes `DIR/results.json` (every episode, with `query_index`, `sequence`, `memory`, `robot`,
+`found_by`, `moved`; the summary by memory and query index; memory's paired gain over queries
+2…N) and `DIR/summary.md`. In-process only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lgr_common.messages import EpisodesQuery, EpisodeSpec, HouseRef
+
+from lgr_cli.evaluation.report import bootstrap_ci, paired_difference
+from lgr_cli.evaluation.runner import EpisodeRecord, EpisodeTask, run_task
+
+log = logging.getLogger(__name__)
+MEMORY_MODES = {"on": True, "off": False}
+HOUR_S = 3600.0
+"""MRID's logical clock advances this much between two queries of a sequence."""
+
+
+@dataclass(frozen=True)
+class Query:
+    house_id: str
+    sequence: int
+    index: int
+    """1-based."""
+    layout: HouseRef
+    spec: EpisodeSpec
+    moved: int
+
+    @property
+    def site(self) -> str:
+        return self.spec.episode_id.rsplit("-", 1)[0]
+
+
+def query_seed(seed: int, house_id: str, sequence: int, index: int) -> int:
+    """A non-negative seed per query (stable: crc32, never Python's hash)."""
+    return zlib.crc32(f"{seed}/{house_id}/{sequence}/{index}".encode())
+
+
+def plan_sequence(house: Path, sequence: int, count: int, seed: int, move_prob: float,
+                  sample: Callable[[EpisodesQuery], list[EpisodeSpec]]) -> list[Query]:
+    """The N queries of one sequence: layouts (objects moved with probability `move_prob`
+    between queries) and one sampled episode per layout."""
+    from lgr_simulator.rearrange import rearrange
+
+    house_id = house.stem
+    layout = json.loads(house.read_text())
+    queries = []
+    for index in range(1, count + 1):
+        moved = 0
+        if index > 1 and move_prob > 0:
+            rng = np.random.default_rng(query_seed(seed, house_id, sequence, index))
+            layout, moves = rearrange(layout, house_id, move_prob, rng)
+            moved = len(moves)
+        ref = HouseRef(house_id=house_id, house=layout)
+        [spec] = sample(EpisodesQuery(house=ref, count=1, seed=query_seed(seed, house_id, sequence, index) & 0x7FFFFFFF))
+        spec = spec.model_copy(update={"episode_id": f"{house_id}-s{seed}-q{sequence:03d}-{index}", "index": index - 1})
+        queries.append(Query(house_id, sequence, index, ref, spec, moved))
+    return queries
+
+
+async def run_sequence(queries: list[Query], robots: list, policy: str, memory: bool, seed: int,
+                       max_viewpoints: int, max_distance_m: float) -> list[EpisodeRecord]:
+    """One sequence with one memory setting; `robots` are `InProcessRobot`s taking turns."""
+    from lgr_common.store import MemoryStore
+    from lgr_mapper.mrid import Mrid
+
+    mrid = Mrid(MemoryStore()) if memory else None
+    records = []
+    for query in queries:
+        robot = robots[(query.index - 1) % len(robots)]
+        robot.mrid = mrid
+        robot.memory_time_s = (query.index - 1) * HOUR_S
+        task = EpisodeTask(query.spec, query.layout, policy, seed, max_viewpoints, max_distance_m,
+                           site=query.site if memory else None)
+        try:
+            record = await run_task(robot, task)
+        except Exception as exc:  # a bug in one query is recorded as its error; the run goes on
+            log.exception("query %s failed", task.episode_id)
+            record = EpisodeRecord.failed(task, f"{type(exc).__name__}: {exc}")
+        records.append(dataclasses.replace(record, query_index=query.index, sequence=query.sequence,
+                                           memory=memory, robot=robot.robot_id, moved=query.moved))
+    return records
+
+
+def summarise(records: list[EpisodeRecord]) -> dict:
+    """By policy and memory: SPL and success per query index (mean, 95 % bootstrap CI), found_by
+    counts; memory on against off, paired over the same queries: per index and over 2…N."""
+    out: dict = {"by_query": {}, "paired_on_minus_off": {}}
+    policies = list(dict.fromkeys(r.policy for r in records))
+    indices = sorted({r.query_index for r in records if r.query_index is not None})
+    for policy in policies:
+        table: dict = {}
+        for memory in (True, False):
+            mine = [r for r in records if r.policy == policy and r.memory is memory]
+            if not mine:
+                continue
+            row = {}
+            for index in [*indices, "2..N"]:
+                cell = [r for r in mine if (r.query_index >= 2 if index == "2..N" else r.query_index == index)]
+                if not cell:
+                    continue
+                spl = [r.spl for r in cell]
+                row[str(index)] = {
+                    "spl": float(np.mean(spl)), "spl_ci95": list(bootstrap_ci(spl)), "n": len(cell),
+                    "success_rate": float(np.mean([r.success for r in cell])),
+                    "found_by": {k: sum(1 for r in cell if r.found_by == k) for k in ("memory", "lgr")},
+                    "path_length_m": float(np.mean([r.path_length_m for r in cell])),
+                }
+            table["on" if memory else "off"] = row
+        out["by_query"][policy] = table
+        by = {(r.house, r.sequence, r.query_index, r.memory): r.spl for r in records if r.policy == policy}
+        paired = {}
+        for index in [*indices, "2..N"]:
+            pairs = [(v, by[(h, s, q, False)]) for (h, s, q, m), v in by.items()
+                     if m is True and (h, s, q, False) in by and (q >= 2 if index == "2..N" else q == index)]
+            if pairs:
+                paired[str(index)] = paired_difference(pairs)
+        out["paired_on_minus_off"][policy] = paired
+    return out
+
+
+def summary_markdown(summary: dict, meta: dict) -> str:
+    lines = [f"# MRID sequences: {meta.get('command', '')}".rstrip(), "",
+             f"Houses {', '.join(Path(h).stem for h in meta['houses'])}; {meta['sequences_per_house']} sequences of "
+             f"{meta['sequence_length']} queries per house; move probability {meta['move_prob']}; robots "
+             f"{meta['robots']}; seed {meta['seed']}. Cells: SPL mean [95% bootstrap CI] (n), success, found by "
+             "memory/lgr.", ""]
+    for policy, table in summary["by_query"].items():
+        columns = list(dict.fromkeys(k for row in table.values() for k in row))
+        lines += [f"## {policy}: SPL by query index", "", "| memory | " + " | ".join(f"query {c}" for c in columns) + " |",
+                  "|---|" + "---|" * len(columns)]
+        for memory, row in table.items():
+            cells = []
+            for c in columns:
+                cell = row.get(c)
+                if cell is None:
+                    cells.append("–")
+                    continue
+                low, high = cell["spl_ci95"]
+                found = cell["found_by"]
+                cells.append(f"{cell['spl']:.3f} [{low:.2f}, {high:.2f}] ({cell['n']}), "
+                             f"{cell['success_rate']:.2f}, {found['memory']}/{found['lgr']}")
+            lines.append(f"| {memory} | " + " | ".join(cells) + " |")
+        paired = summary["paired_on_minus_off"].get(policy, {})
+        if paired:
+            lines += ["", "Memory on − off, paired over the same queries [95% paired bootstrap CI] (relative):", "",
+                      "| | " + " | ".join(f"query {c}" for c in paired) + " |", "|---|" + "---|" * len(paired),
+                      "| on − off | " + " | ".join(
+                          f"{d['diff']:+.3f} [{d['ci95'][0]:+.3f}, {d['ci95'][1]:+.3f}]"
+                          + (f" ({d['relative']:+.0%})" if d.get("relative") is not None else "")
+                          for d in paired.values()) + " |"]
+        lines.append("")
+    return "\n".join(lines)
+
+
+async def run(args: argparse.Namespace, command: str) -> dict:
+    """The whole `--sequence` run; writes DIR/results.json and DIR/summary.md, returns the results."""
+    import time
+
+    from lgr_cli.evaluation.inprocess import InProcessRobot
+
+    started = time.perf_counter()
+    modes = [MEMORY_MODES[m] for m in args.memory_modes]
+    robots = [InProcessRobot(f"eval{i}") for i in range(args.robots)]
+    journal = args.out / "episodes.jsonl"
+    args.out.mkdir(parents=True, exist_ok=True)
+    journal.write_text("")
+    records: list[EpisodeRecord] = []
+    try:
+        def sample(query: EpisodesQuery) -> list[EpisodeSpec]:
+            result = robots[0].simulator.episodes(query)
+            result.raise_for_error()
+            return result.episodes
+
+        for sequence in range(args.episodes):
+            for house in args.house:
+                queries = plan_sequence(house, sequence, args.sequence, args.seed, args.move_prob, sample)
+                for policy in args.policy_list:
+                    for memory in modes:
+                        done = await run_sequence(queries, robots, policy, memory, args.seed, args.max_viewpoints,
+                                                  args.max_distance)
+                        with journal.open("a") as out:
+                            for record in done:
+                                out.write(json.dumps(record.to_json()) + "\n")
+                        records += done
+                        log.warning("%s sequence %d %s memory %s: SPL %s", house.stem, sequence, policy,
+                                    "on" if memory else "off", " ".join(f"{r.spl:.2f}" for r in done))
+    finally:
+        for robot in robots:
+            robot.close()
+    meta = {"command": command, "mode": "inprocess", "seed": args.seed, "houses": [str(h) for h in args.house],
+            "policies": args.policy_list, "sequences_per_house": args.episodes, "sequence_length": args.sequence,
+            "memory": args.memory_modes, "move_prob": args.move_prob, "robots": args.robots,
+            "wall_s": round(time.perf_counter() - started, 1)}
+    summary = summarise(records)
+    results = {"episodes": [r.to_json() for r in records], "summary": summary, "meta": meta}
+    (args.out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+    (args.out / "summary.md").write_text(summary_markdown(summary, meta))
+    return results
