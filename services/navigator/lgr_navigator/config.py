@@ -42,6 +42,9 @@ class NavigatorConfig:
     memory_look_m: float = 2.0
     """A remembered place is looked at from this far (a viewpoint on the way to it); not seen
     from there, it is reported absent."""
+    memory_looks: int = 2
+    """Looks (viewpoints in range and in sight) without detecting the target before a remembered
+    place is reported absent."""
     memory_attempts: int = 2
     """Remembered places tried (nearest first) before searching with LGR."""
     memory_max_viewpoints: int = 12
@@ -100,7 +103,7 @@ class NavigatorConfig:
         if not self.verify_distances_m or any(d <= 0 for d in self.verify_distances_m) or \
                 list(self.verify_distances_m) != sorted(self.verify_distances_m, reverse=True):
             raise ValueError(f"verify_distances_m must be positive and decreasing, got {self.verify_distances_m}")
-        if not 0 <= self.memory_min_confidence <= 1 or self.memory_look_m <= 0 or self.memory_attempts < 0 \
+        if not 0 <= self.memory_min_confidence <= 1 or self.memory_look_m <= 0 or self.memory_attempts < 0 or self.memory_looks < 1 \
                 or self.memory_max_viewpoints < 1:
             raise ValueError("need 0 <= memory_min_confidence <= 1, memory_look_m > 0, memory_attempts >= 0, "
                              "memory_max_viewpoints >= 1")

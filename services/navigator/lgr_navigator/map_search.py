@@ -5,14 +5,18 @@ The navigator asks MRID once per episode (`episode.py`); with a confident answer
 `MapSearch`, which orders the remembered places (nearest first, straight-line, among those
 confident enough) and tracks the one being tried:
 
-- the subgoal is the path towards the place, cut where it comes within `memory_look_m` of it:
-  the robot looks from there (close enough for the detector, far enough that a low or a wall-
-  mounted object is still inside the camera's field of view); while the place is not reachable
-  on the map yet, the frontier that best approaches it (the navigator's `approach`);
+- the subgoal is a *lookout* of the place: `memory_look_m` from it towards the camera that last
+  saw it (the side it was visible from: through a wall it would not be; close enough for the
+  detector, far enough that a low or a wall-mounted object is inside the camera's field of
+  view), the nearest reachable cell within `LOOKOUT_RADIUS_M` of that point; while none is
+  reachable on the map yet, the frontier that best approaches it (the navigator's `approach`);
 - the target detected (anywhere) ends the map-based search: the navigator drives to it, and the
   episode's `found_by` is `memory`;
-- looked from within `memory_look_m` (+ tolerance) and not detected near the place: the place
-  is *absent* (reported to MRID, a negative observation), and the next place is tried, up to
+- looked from the lookout, the place in sight on the map (`in_sight`: no wall between, the
+  views reached it), and not detected near the place: the place
+  is *absent* after `memory_looks` such looks (the detector misses now and then; a second look
+  from the same spot costs no path length) — reported to MRID, a negative observation — and
+  the next place is tried, up to
   `memory_attempts`; then LGR from where the robot stands (`found_by` `lgr` if it then finds it);
 - a place that stays unreachable, or costs more than `memory_max_viewpoints`, is given up
   without a report (nothing was seen there).
@@ -23,9 +27,34 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from lgr_common.messages import ObjectInstance, RememberedObject
+import numpy as np
+
+from lgr_common.geometry import GridFrame
+from lgr_common.messages import CellState, ObjectInstance, RememberedObject
 
 from lgr_navigator.config import NavigatorConfig
+
+
+def in_sight(grid: np.ndarray, frame: GridFrame, eye: tuple[float, float], place: tuple[float, float],
+             short_m: float) -> bool:
+    """Whether the straight line from `eye` to `place`, less its last `short_m` (the object
+    itself and what it stands on), crosses only free cells of the map: an occupied cell (a wall)
+    hides the place, an unknown one means the views did not reach it."""
+    length = math.dist(eye, place)
+    reach = length - short_m
+    if reach <= 0:
+        return True
+    steps = max(int(reach / (frame.resolution / 2)), 1)
+    t = np.linspace(0.0, reach / length, steps + 1)
+    rows, cols = frame.to_cell(eye[0] + t * (place[0] - eye[0]), eye[1] + t * (place[1] - eye[1]))
+    inside = (rows >= 0) & (rows < frame.rows) & (cols >= 0) & (cols < frame.cols)
+    if not inside.all():
+        return False
+    return bool((grid[rows, cols] == CellState.FREE).all())
+
+
+LOOKOUT_RADIUS_M = 0.5
+"""The robot looks from a reachable cell this close to the lookout point."""
 
 
 @dataclass
@@ -36,6 +65,10 @@ class MapSearch:
     active: RememberedObject | None = None
     tries: int = 0
     viewpoints_on_place: int = 0
+    failed_looks: int = 0
+    """Looks at the active place (in range, in sight) that did not detect the target."""
+    look_again: bool = False
+    """The last look failed but is not the last one: capture again from where the robot stands."""
     absent: list[int] = field(default_factory=list)
     """Ids of the places found empty (all reported)."""
     gave_up: list[int] = field(default_factory=list)
@@ -57,6 +90,21 @@ class MapSearch:
         assert self.active is not None
         return self.active.position[0], self.active.position[2]
 
+    @property
+    def lookout_xz(self) -> tuple[float, float]:
+        """Where to look at the active place from: `memory_look_m` from it towards the camera
+        that last saw it there (that side had it in view; through a wall, the other would not)."""
+        assert self.active is not None
+        place = self.place_xz
+        if not self.active.views:
+            return place
+        camera = self.active.views[-1].camera_xz
+        distance = math.dist(place, camera)
+        if distance < 1e-6:
+            return place
+        t = min(self.config.memory_look_m, distance) / distance
+        return place[0] + t * (camera[0] - place[0]), place[1] + t * (camera[1] - place[1])
+
     def as_instance(self) -> ObjectInstance:
         """The active place as an object instance (what the navigator's goal finders take)."""
         assert self.active is not None
@@ -64,21 +112,29 @@ class MapSearch:
         return ObjectInstance(id=o.id, label=o.label, position=o.position, count=o.seen, score=o.confidence,
                               first_viewpoint=0, last_viewpoint=0)
 
-    def look(self, xz: tuple[float, float], targets: list[ObjectInstance]) -> int | None:
+    def look(self, xz: tuple[float, float], targets: list[ObjectInstance], in_sight: bool) -> int | None:
         """After a viewpoint at `xz`: the id of the active place when the robot has now looked at
-        it from close enough and the target is not there (the caller reports it), else None.
-        Also counts the viewpoint against the place's budget."""
+        it — from close enough, with the place `in_sight` (nothing mapped between) — and the
+        target is not there (the caller reports it), else None. Also counts the viewpoint
+        against the place's budget."""
+        self.look_again = False
         if self.active is None:
             return None
         self.viewpoints_on_place += 1
         place = self.place_xz
-        if math.dist(xz, place) > self.config.memory_look_m + self.config.goal_tolerance_m:
+        if math.dist(xz, self.lookout_xz) > LOOKOUT_RADIUS_M + self.config.goal_tolerance_m or not in_sight:
             if self.viewpoints_on_place > self.config.memory_max_viewpoints:
                 self.give_up()
             return None
         near = self.config.success_distance_m + self.active.extent_m
         if any(math.dist((t.position[0], t.position[2]), place) <= near for t in targets):
             return None  # it is there (the navigator drives to it)
+        self.failed_looks += 1
+        if self.failed_looks < self.config.memory_looks:
+            # The detector misses what it sees now and then: look once more before believing
+            # the place is empty (turning in place costs no path length).
+            self.look_again = True
+            return None
         absent = self.active.id
         self.absent.append(absent)
         self._next()
@@ -96,7 +152,7 @@ class MapSearch:
         self.places = []
 
     def _next(self) -> None:
-        self.active, self.viewpoints_on_place = None, 0
+        self.active, self.viewpoints_on_place, self.failed_looks = None, 0, 0
         if self.places and self.tries < self.config.memory_attempts:
             self.active = self.places.pop(0)
             self.tries += 1

@@ -31,7 +31,7 @@ from lgr_common.messages.navigation import StopReason
 
 from lgr_navigator.config import NavigatorConfig
 from lgr_navigator.costmap import CostMap, disk_cells
-from lgr_navigator.map_search import MapSearch
+from lgr_navigator.map_search import LOOKOUT_RADIUS_M, MapSearch, in_sight
 from lgr_navigator.planning import Cell, DistanceField, GridPlanner, Path, simplify
 from lgr_navigator.policies import Candidate, PolicyContext, SubgoalPolicy
 
@@ -183,11 +183,17 @@ class Navigator:
             return Decision(subgoal=subgoal, stop=None if subgoal else "no_frontier", unreachable=unreachable)
         absent: list[int] = []
         if search is not None and search.searching:
-            gone = search.look((pose.x, pose.z), targets)
+            place = search.place_xz
+            seen = in_sight(state.grid.to_numpy(), costmap.frame, (pose.x, pose.z), place, search.active.extent_m + 0.1)
+            gone = search.look((pose.x, pose.z), targets, seen)
             if gone is not None:
                 log.info("remembered %s %d not there: reporting it, %s", self.target, gone,
                          "next place" if search.searching else "searching with LGR")
                 absent.append(gone)
+            if search.look_again:
+                here = costmap.cell(pose.x, pose.z)
+                return Decision(subgoal=self._subgoal("recall", here, costmap, field_.path_to(here), None),
+                                unreachable=unreachable, absent=absent)
             while search.searching:
                 subgoal = self._recall_subgoal(search, candidates, costmap, field_)
                 if subgoal is not None:
@@ -210,19 +216,19 @@ class Navigator:
 
     def _recall_subgoal(self, search: MapSearch, candidates: list[Candidate], costmap: CostMap,
                         field_: DistanceField) -> Subgoal | None:
-        """Towards the remembered place, cut where the path comes within `memory_look_m` of it
-        (the next viewpoint looks from there); while no cell near it is reachable on the map,
-        the frontier that best approaches it."""
-        place = search.as_instance()
-        subgoal = self._target_subgoal([place], costmap, field_)
-        if subgoal is None:
-            return self._approach([place], candidates, costmap, field_)
-        xs, zs = costmap.frame.to_world(subgoal.path.cells[:, 0], subgoal.path.cells[:, 1])
-        close = np.flatnonzero(np.hypot(xs - place.position[0], zs - place.position[2]) <= self.config.memory_look_m)
-        if len(close) == 0 or close[0] == 0:
-            return self._subgoal("recall", subgoal.goal, costmap, subgoal.path, None)
-        goal = (int(subgoal.path.cells[close[0], 0]), int(subgoal.path.cells[close[0], 1]))
-        return self._subgoal("recall", goal, costmap, field_.path_to(goal), None)
+        """To the lookout of the remembered place (`MapSearch.lookout_xz`); while no cell near
+        it is reachable on the map, the frontier that best approaches it."""
+        x, z = search.lookout_xz
+        lookout = ObjectInstance(id=search.as_instance().id, label=self.target, position=(x, 0.0, z), count=1,
+                                 score=1.0, first_viewpoint=0, last_viewpoint=0)
+        rows, cols = disk_cells(costmap.frame, x, z, LOOKOUT_RADIUS_M)
+        if len(rows):
+            costs = field_.dist[rows, cols]
+            i = int(np.argmin(costs))
+            if math.isfinite(costs[i]):
+                goal = (int(rows[i]), int(cols[i]))
+                return self._subgoal("recall", goal, costmap, field_.path_to(goal), None)
+        return self._approach([lookout], candidates, costmap, field_)
 
     def replan(self, subgoal: Subgoal, pose: RobotPose) -> Decision:
         """After a bumper stop: the same goal from the new pose, around the new contact."""

@@ -63,7 +63,7 @@ class MridConfig:
     """A negative observation needs the item's place this close to the camera: the detector
     misses far objects (semantic detector's recall falls with range), so farther looks say
     nothing."""
-    occlusion_margin_m: float = 0.4
+    occlusion_margin_m: float = 0.25
     """The depth at the item's pixel may end this much before the item (plus its extent) and
     still count as seeing its place (its own front face, the depth noise)."""
     min_extent_m: float = 0.25
