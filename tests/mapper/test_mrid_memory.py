@@ -31,8 +31,8 @@ def test_seen_adds_then_strengthens_and_keeps_provenance():
     second = observe(memory, scene, viewpoint=1, robot="robot1", episode="e2", time=5.0)
     assert second.strengthened == (0,)
     [item] = memory.recall("toilet")
-    assert item.seen == 2 and item.missed == 0 and item.evidence == pytest.approx(2.0)
-    assert item.confidence == pytest.approx(sigmoid(2.0))
+    assert item.seen == 2 and item.missed == 0 and item.evidence == pytest.approx(2 * 0.9)  # hit x score
+    assert item.confidence == pytest.approx(sigmoid(1.8))
     assert item.first_seen == 0.0 and item.last_seen == 5.0
     assert [(v.robot_id, v.viewpoint, v.view) for v in item.views] == [("robot0", 0, 2), ("robot1", 1, 2)]
     assert item.position == pytest.approx(SEEN_AT)
@@ -57,7 +57,7 @@ def test_looked_at_and_not_seen_weakens_then_removes():
     update = observe(memory, moved, viewpoint=2, seen=False)
     assert update.weakened == (0,)
     item = memory.recall("toilet")[0]
-    assert item.missed == 1 and item.evidence == pytest.approx(2.0 - 1.5)
+    assert item.missed == 1 and item.evidence == pytest.approx(1.8 - 1.5)
     update = observe(memory, moved, viewpoint=3, seen=False)
     assert update.removed == (0,) and memory.recall("toilet") == []
 
@@ -79,11 +79,11 @@ def test_reported_absent_counts_once_per_viewpoint():
     scene = room(6, 4) + [TOILET]
     for viewpoint in range(4):
         observe(memory, scene, viewpoint=viewpoint)
-    assert memory.recall("toilet")[0].evidence == pytest.approx(4.0)
+    assert memory.recall("toilet")[0].evidence == pytest.approx(3.6)
     observe(memory, room(6, 4), viewpoint=4, seen=False)  # the views counted one miss
     assert not memory.report_absent(0, "robot0", "e1", 4)  # the report adds only its extra weight
     item = memory.recall("toilet")[0]
-    assert item.evidence == pytest.approx(4.0 + config.absent) and item.missed == 1
+    assert item.evidence == pytest.approx(3.6 + config.absent) and item.missed == 1
     assert memory.report_absent(0, "robot0", "e1", 5)  # a second look: removed
     assert memory.recall("toilet") == []
     assert memory.report_absent(0, "robot0", "e1", 6)  # already forgotten: nothing to do
@@ -99,9 +99,17 @@ def test_recall_orders_by_evidence_and_says_when_it_is_confident():
     memory.observe(observation_of(views, detections_message(views, {2: [("toilet", SEEN_AT)]}), 1))
     objects = memory.recall("toilet")
     assert [o.position[0] for o in objects] == pytest.approx([SEEN_AT[0], far[0]])
-    assert memory.is_confident(objects)  # sigmoid(2) = 0.88
-    assert not memory.is_confident(objects[1:])  # sigmoid(1) = 0.73
+    assert memory.is_confident(objects)  # sigmoid(1.8) = 0.86
+    assert not memory.is_confident(objects[1:])  # sigmoid(0.9) = 0.71
     assert memory.recall("toilet", min_confidence=0.8) == objects[:1]
+
+
+def test_a_doubtful_detection_is_remembered_but_not_confident():
+    memory = SiteMemory("house")
+    views = views_message(room(6, 4) + [TOILET], 1.0, 2.0)
+    memory.observe(observation_of(views, detections_message(views, {2: [("toilet", SEEN_AT)]}, score=0.6), 0))
+    objects = memory.recall("toilet")
+    assert objects[0].evidence == pytest.approx(0.6) and not memory.is_confident(objects)
 
 
 def test_config_rejects_rules_that_cannot_work():

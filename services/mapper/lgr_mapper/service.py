@@ -10,6 +10,10 @@ over HTTP, snapshots in Redis.
 - With `LGR_REDIS_URL`, the robot's whole core is saved after its worker has drained its queue
   (so after every viewpoint at the latest) and loaded again the first time a restarted mapper
   hears of the robot: the episode resumes with the same grid and scores.
+- MRID (`lgr_mapper.mrid`): every viewpoint of an episode whose target feedback named a site is
+  fed into that site's memory (after the map, so a slow memory never delays the map); the
+  queryables `lgr/{r}/mapper/{recall,absent,qom}` and, with a port, the HTTP API answer from it.
+  The memory lives in Redis under `lgr:mrid:` with `LGR_REDIS_URL`, in this process without.
 """
 
 from __future__ import annotations
@@ -26,12 +30,17 @@ from lgr_common.bus import Bus, Received
 from lgr_common.errors import ContractError, EpisodeError, LgrError
 from lgr_common.logs import log_context
 from lgr_common.messages import (
+    AbsenceReport,
     DetectionsMessage,
     FrontierFeedback,
     MapState,
     PoseMessage,
+    Qom,
+    QomQuery,
     RankRequest,
     RankResponse,
+    RecallQuery,
+    RecallResult,
     SnapshotQuery,
     ViewsMessage,
 )
@@ -41,6 +50,7 @@ from lgr_common.store import Store, StoreUnavailable, open_store
 
 from lgr_mapper.config import MapperConfig
 from lgr_mapper.core import MapperCore, Rank, process_viewpoint
+from lgr_mapper.mrid import Mrid
 from lgr_mapper.ranker_client import RankerClient
 from lgr_mapper.settings import MapperSettings
 from lgr_mapper import snapshot
@@ -115,6 +125,7 @@ class RobotMapper:
                 log.info("viewpoint %d: %d frontiers, %d objects, ranker %d calls / %d failures", item.viewpoint,
                          len(state.frontiers), len(state.objects), state.ranker_calls, state.ranker_failures)
             self.service.bus.publish(keys.map_state(self.robot_id), state)
+            await self.service.observe(core, item, detections)
         elif isinstance(item, PoseMessage):
             self._core_for(item.episode_id).on_pose(item)
             if item.bumped:
@@ -211,8 +222,9 @@ class MapperService:
 
     def __init__(self, settings: MapperSettings, config: MapperConfig, bus: Bus, counters: Counters,
                  store: Store | None, rank: Rank,
-                 set_status: Callable[[str, str], None] | None = None) -> None:
+                 set_status: Callable[[str, str], None] | None = None, mrid: Mrid | None = None) -> None:
         self.settings, self.config, self.bus, self.counters, self.store = settings, config, bus, counters, store
+        self.mrid = mrid
         self._rank = rank
         self._set_status = set_status or (lambda status, detail: None)
         self.robots: dict[str, RobotMapper] = {}
@@ -227,6 +239,22 @@ class MapperService:
             self._spawn(bus.subscribe(key, model, latest=False, capacity=256).serve(handler))
         bus.queryable(keys.mapper("snapshot"), SnapshotQuery, self._snapshot)
         bus.queryable(keys.mapper("feedback"), FrontierFeedback, self._feedback)
+        if self.mrid is not None:
+            mrid = self.mrid
+            bus.queryable(keys.mapper("recall"), RecallQuery, lambda query, key: mrid.recall(query))
+            bus.queryable(keys.mapper("absent"), AbsenceReport, lambda report, key: mrid.absent(report))
+            bus.queryable(keys.mapper("qom"), QomQuery, lambda query, key: mrid.qom(query))
+
+    async def observe(self, core: MapperCore, views: ViewsMessage, detections: DetectionsMessage | None) -> None:
+        """Feed MRID with a viewpoint just mapped (its episode's site, if any); a failure is
+        counted and logged, never the viewpoint's."""
+        if self.mrid is None or core.site is None:
+            return
+        try:
+            await self.mrid.observe_viewpoint(core, views, detections, time.time())
+        except Exception:
+            self.counters.inc("mrid_failures")
+            log.exception("MRID could not take viewpoint %d of %s", views.viewpoint, views.episode_id)
 
     async def close(self) -> None:
         for task in list(self._tasks):
@@ -297,7 +325,7 @@ class MapperService:
         return await answer
 
 
-async def main(ctx: ServiceContext) -> None:
+async def main(ctx: ServiceContext, http_host: str | None = None, http_port: int | None = None) -> None:
     settings: MapperSettings = ctx.settings  # type: ignore[assignment]
     config = settings.mapper_config()
     client = RankerClient(settings.ranker_url, settings.mapper_ranker_timeout_s, settings.ranker_auth_token)
@@ -306,8 +334,15 @@ async def main(ctx: ServiceContext) -> None:
     def set_status(status: str, detail: str) -> None:
         ctx.status, ctx.detail = status, detail  # type: ignore[assignment]
 
-    service = MapperService(settings, config, ctx.bus, ctx.counters, store, client.rank, set_status)
+    mrid = Mrid(open_store(settings.redis_url, "lgr:mrid"), settings.mrid_config(), counters=ctx.counters,
+                ttl_s=settings.mapper_mrid_ttl_s)
+    service = MapperService(settings, config, ctx.bus, ctx.counters, store, client.rank, set_status, mrid=mrid)
     service.start()
+    port = http_port if http_port is not None else settings.mapper_http_port
+    if port is not None:
+        from lgr_mapper.mrid.serve import serve_api
+
+        await serve_api(ctx, mrid, http_host or settings.mapper_http_host, port, settings.mapper_http_token)
     ctx.on_stop(client.aclose)
     if store is not None:
         ctx.on_stop(store.close)

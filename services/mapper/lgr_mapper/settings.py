@@ -16,8 +16,10 @@ from pydantic_settings import NoDecode
 from lgr_common.settings import LOCAL_RANKER_PORT, LgrSettings
 
 from lgr_mapper.config import Aggregation, Fusion, MapperConfig
+from lgr_mapper.mrid.memory import MridConfig
 
 _D = MapperConfig()
+_M = MridConfig()
 
 
 class MapperSettings(LgrSettings):
@@ -30,6 +32,26 @@ class MapperSettings(LgrSettings):
     """How long views wait for their detections before they are integrated without them."""
     mapper_snapshot_ttl_s: Annotated[float, Field(gt=0)] = 24 * 3600.0
     """How long a persisted snapshot lives in Redis."""
+
+    # MRID (the site memory, `lgr_mapper.mrid`): its HTTP API and its rules.
+    mapper_http_host: str = "127.0.0.1"
+    mapper_http_port: Annotated[int, Field(ge=0, le=65535)] | None = None
+    """MRID's HTTP API (`GET /v1/sites/...`) on this port (`lgr mapper --port` overrides); unset:
+    no HTTP (robots reach MRID over Zenoh either way)."""
+    mapper_http_token: str | None = None
+    """Bearer token the HTTP API requires when set (required to serve beyond loopback)."""
+    mapper_mrid_ttl_s: Annotated[float, Field(gt=0)] | None = None
+    """Lifetime of a site's record in Redis (unset: kept)."""
+    mapper_mrid_hit: Annotated[float, Field(gt=0)] = _M.hit
+    mapper_mrid_miss: Annotated[float, Field(lt=0)] = _M.miss
+    mapper_mrid_absent: Annotated[float, Field(lt=0)] = _M.absent
+    mapper_mrid_max_evidence: Annotated[float, Field(gt=0)] = _M.max_evidence
+    mapper_mrid_remove_below: float = _M.remove_below
+    mapper_mrid_confident_at: Annotated[float, Field(gt=0, lt=1)] = _M.confident_at
+    mapper_mrid_merge_m: Annotated[float, Field(gt=0)] = _M.merge_m
+    mapper_mrid_negative_range_m: Annotated[float, Field(gt=0)] = _M.negative_range_m
+    mapper_mrid_occlusion_margin_m: Annotated[float, Field(ge=0)] = _M.occlusion_margin_m
+    mapper_mrid_min_score: Annotated[float, Field(ge=0, le=1)] = _M.min_score
 
     mapper_resolution_m: float = _D.resolution_m
     mapper_obstacle_min_height_m: float = _D.obstacle_min_height_m
@@ -71,13 +93,20 @@ class MapperSettings(LgrSettings):
             return [part.strip() for part in value.split(",") if part.strip()]
         return value
 
-    @field_validator("ranker_auth_token", "mapper_prompt_style", "mapper_view_objects_range_m", mode="before")
+    @field_validator("ranker_auth_token", "mapper_prompt_style", "mapper_view_objects_range_m", "mapper_http_port",
+                     "mapper_http_token", "mapper_mrid_ttl_s", mode="before")
     @classmethod
     def _empty_is_none(cls, value: object) -> object:
         return None if value == "" else value
 
     def check(self) -> None:
         self.mapper_config()
+        self.mrid_config()
+
+    def mrid_config(self) -> MridConfig:
+        """MRID's rules from these settings (raises ValueError on inconsistent values)."""
+        return MridConfig(**{f.name: getattr(self, f"mapper_mrid_{f.name}") for f in fields(MridConfig)
+                             if hasattr(self, f"mapper_mrid_{f.name}")})
 
     def mapper_config(self) -> MapperConfig:
         """The core's config from these settings (raises ValueError on inconsistent values)."""

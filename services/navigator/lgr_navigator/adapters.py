@@ -16,12 +16,15 @@ from lgr_common import keys
 from lgr_common.bus import Bus
 from lgr_common.errors import LgrError, QueryTimeout
 from lgr_common.messages import (
+    AbsenceReport,
     CaptureCommand,
     CaptureResult,
     FrontierFeedback,
     MapState,
     MoveCommand,
     MoveResult,
+    RecallQuery,
+    RecallResult,
     SnapshotQuery,
 )
 
@@ -106,3 +109,16 @@ class ZenohMapper:
         state = await self.bus.query(keys.mapper("feedback", self.robot), feedback, MapState, self.query_timeout_s)
         self.feed.offer(self.robot, state)
         return state
+
+
+class ZenohMemory:
+    """MemoryPort over the mapper's MRID queryables `lgr/{r}/mapper/{recall,absent}`."""
+
+    def __init__(self, bus: Bus, robot: str, timeout_s: float = 10.0) -> None:
+        self.bus, self.robot, self.timeout_s = bus, robot, timeout_s
+
+    async def recall(self, query: RecallQuery) -> RecallResult:
+        return await self.bus.query(keys.mapper("recall", self.robot), query, RecallResult, self.timeout_s)
+
+    async def absent(self, report: AbsenceReport) -> RecallResult:
+        return await self.bus.query(keys.mapper("absent", self.robot), report, RecallResult, self.timeout_s)

@@ -15,7 +15,7 @@ from lgr_common.logs import log_context
 from lgr_common.messages import NavigateCommand, NavigateResult
 from lgr_common.service import ServiceContext
 
-from lgr_navigator.adapters import MapFeed, ZenohMapper, ZenohSimulator
+from lgr_navigator.adapters import MapFeed, ZenohMapper, ZenohMemory, ZenohSimulator
 from lgr_navigator.episode import run_episode
 from lgr_navigator.settings import NavigatorSettings
 
@@ -44,7 +44,8 @@ async def main(ctx: ServiceContext) -> None:
                 sim = ZenohSimulator(ctx.bus, robot, settings.navigator_command_timeout_s)
                 mapper = ZenohMapper(ctx.bus, feed, robot, settings.navigator_map_timeout_s,
                                      settings.navigator_snapshot_poll_s, settings.navigator_command_timeout_s)
-                result = await run_episode(command, sim, mapper, config)
+                memory = ZenohMemory(ctx.bus, robot, settings.navigator_command_timeout_s)
+                result = await run_episode(command, sim, mapper, config, memory=memory)
         finally:
             del driving[robot]
         ctx.counters.inc("episodes", policy=command.policy, stop=result.stop_reason)

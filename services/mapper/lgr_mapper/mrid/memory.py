@@ -20,9 +20,10 @@ as in the occupancy grid):
 - **removed** (`prune`): an item whose evidence falls below `remove_below` is forgotten.
 
 `confidence` is sigmoid(evidence); an answer is *confident* when its best item reaches
-`confident_at`. With the defaults an item seen once (evidence 1.0, confidence 0.73) is
-confident, one miss removes it; an item seen four times survives two misses, and one absence
-report plus one miss removes it.
+`confident_at`. With the defaults an item seen once with a clear detection (score 0.9:
+evidence 0.9, confidence 0.71) is confident, one with a doubtful one (score 0.6, as the semantic
+detector's false positives) is not; one miss removes either; an item seen four times survives
+two misses, and one absence report plus one miss removes it.
 """
 
 from __future__ import annotations
@@ -48,7 +49,8 @@ class MridConfig:
     merge_m: float = 1.0
     """A detection this close (horizontally) to an item of its label is that item."""
     hit: float = 1.0
-    """Evidence added per viewpoint that detects the item."""
+    """Evidence added per viewpoint that detects the item, times the detection's score (the
+    best of the viewpoint's)."""
     miss: float = -1.5
     """Evidence added per viewpoint that looked at its place and did not detect it."""
     absent: float = -3.0
@@ -100,6 +102,7 @@ class Sighting:
     label: str
     position: tuple[float, float, float]
     view: int
+    score: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -155,7 +158,7 @@ def observation_of(views: ViewsMessage, detections: DetectionsMessage | None, ti
         for view in sorted(detections.views, key=lambda v: v.index):
             for d in view.detections:
                 if d.position is not None and d.score >= min_score:
-                    sightings.append(Sighting(d.label, tuple(float(c) for c in d.position), view.index))
+                    sightings.append(Sighting(d.label, tuple(float(c) for c in d.position), view.index, d.score))
     cameras = []
     if decode:
         for view in sorted(views.views, key=lambda v: v.index):
@@ -303,7 +306,9 @@ class SiteMemory:
         spread = max(math.hypot(s.position[0] - item.x, s.position[2] - item.z) for s in sightings)
         item.extent_m = max(item.extent_m, min(spread, self.config.merge_m))
         item.seen = n + 1
-        item.evidence = min(self.config.max_evidence, item.evidence + self.config.hit)
+        # Weighted by the detector's confidence: a false positive (scored low) needs a second
+        # sighting before the memory is confident of it, a clear detection hardly.
+        item.evidence = min(self.config.max_evidence, item.evidence + self.config.hit * max(s.score for s in sightings))
         item.last_seen = obs.time
         views = sorted({s.view for s in sightings})
         item.views = (item.views + [RememberedView(robot_id=obs.robot_id, episode_id=obs.episode_id,
