@@ -72,12 +72,14 @@ class MapSearch:
     absent: list[int] = field(default_factory=list)
     """Ids of the places found empty (all reported)."""
     gave_up: list[int] = field(default_factory=list)
+    remembered: list[RememberedObject] = field(default_factory=list)
+    """Every confident place at the start (what `supports` compares detections with)."""
 
     @classmethod
     def start(cls, config: NavigatorConfig, objects: list[RememberedObject], xz: tuple[float, float]) -> MapSearch:
         confident = [o for o in objects if o.confidence >= config.memory_min_confidence]
         confident.sort(key=lambda o: (math.dist(xz, (o.position[0], o.position[2])), -o.evidence, o.id))
-        search = cls(config, confident)
+        search = cls(config, list(confident), remembered=list(confident))
         search._next()
         return search
 
@@ -139,6 +141,15 @@ class MapSearch:
         self.absent.append(absent)
         self._next()
         return absent
+
+    def supports(self, detections: list[ObjectInstance]) -> list[ObjectInstance]:
+        """The detections that agree with a remembered place not found empty (within the success
+        distance plus its extent): the memory's evidence on top of the episode's, which the
+        navigator prefers over a lone detection elsewhere (a confusion, a false positive)."""
+        places = [p for p in self.remembered if p.id not in self.absent]
+        return [d for d in detections
+                if any(math.dist((d.position[0], d.position[2]), (p.position[0], p.position[2]))
+                       <= self.config.success_distance_m + p.extent_m for p in places)]
 
     def give_up(self) -> None:
         """The active place cannot be reached: try the next one (no report: nothing was seen)."""

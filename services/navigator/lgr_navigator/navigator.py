@@ -176,6 +176,7 @@ class Navigator:
             if self.found_by is None:
                 self.found_by = "memory" if search is not None and search.searching else "lgr"
             if search is not None:
+                confirmed = search.supports(confirmed) or confirmed
                 search.stop()
             subgoal = self._target_subgoal(confirmed, costmap, field_)
             if subgoal is None:
