@@ -128,3 +128,22 @@ async def test_a_failing_memory_leaves_the_search_to_lgr():
     sim, mapper = world((7.0, 1.0))
     result = await run_episode(command(), sim, mapper, CONFIG, memory=FakeMemory([], fail=True))
     assert result.ok and result.stop_reason == "target_reached" and result.found_by == "lgr"
+
+
+async def test_a_lone_detection_elsewhere_waits_until_the_remembered_place_is_checked():
+    grid = room(20, 80)
+    sim = FakeSim(grid, RobotPose(x=2.0, z=1.0, yaw_deg=90))
+    toilet, fake = (7.0, 1.0), target("toilet", 0.6, 1.0, count=1)  # a false positive behind the start
+    fake = fake.model_copy(update={"id": 2})
+
+    def build(viewpoint, pose, _):
+        objects = [fake] + ([target("toilet", *toilet)] if math.dist((pose.x, pose.z), toilet) <= 2.5 else [])
+        return map_state(grid, pose, viewpoint=viewpoint, objects=objects)
+
+    memory = FakeMemory([remembered(3, 7.0, 1.0, camera=(5.0, 1.0))])
+    result = await run_episode(command(), sim, FakeMapper(sim, build), CONFIG, memory=memory)
+    assert result.stop_reason == "target_reached" and result.found_by == "memory"
+    assert math.dist((sim.pose.x, sim.pose.z), toilet) <= CONFIG.success_distance_m
+    sim = FakeSim(grid, RobotPose(x=2.0, z=1.0, yaw_deg=90))  # without memory the lone detection wins
+    alone = await run_episode(command(site=None), sim, FakeMapper(sim, build), CONFIG)
+    assert alone.stop_reason == "target_reached" and math.dist((sim.pose.x, sim.pose.z), (0.6, 1.0)) <= 1.0

@@ -10,8 +10,10 @@ confident enough) and tracks the one being tried:
   detector, far enough that a low or a wall-mounted object is inside the camera's field of
   view), the nearest reachable cell within `LOOKOUT_RADIUS_M` of that point; while none is
   reachable on the map yet, the frontier that best approaches it (the navigator's `approach`);
-- the target detected (anywhere) ends the map-based search: the navigator drives to it, and the
-  episode's `found_by` is `memory`;
+- the target detected ends the map-based search: the navigator drives to it, and the episode's
+  `found_by` is `memory`; while a place is still to be looked at, a detection elsewhere seen only
+  once (a confusion, a false positive) waits until the place is found empty, and among
+  detections those near a remembered place come first (`supports`);
 - looked from the lookout, the place in sight on the map (`in_sight`: no wall between, the
   views reached it), and not detected near the place: the place
   is *absent* after `memory_looks` such looks (the detector misses now and then; a second look

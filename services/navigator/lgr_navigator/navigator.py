@@ -172,6 +172,12 @@ class Navigator:
         if targets:
             self.target_seen = True
         search = self.map_search
+        if search is not None and search.searching:
+            # While a remembered place is still to be looked at, a lone detection elsewhere (seen
+            # once: a confusion, a false positive) does not outrank the memory's evidence: the
+            # robot checks the place first; found empty, the detection counts again.
+            supported = search.supports(confirmed)
+            confirmed = [o for o in confirmed if o in supported or o.count >= 2]
         if confirmed:
             if self.found_by is None:
                 self.found_by = "memory" if search is not None and search.searching else "lgr"
