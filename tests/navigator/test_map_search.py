@@ -51,10 +51,12 @@ def test_a_place_is_absent_after_two_looks_in_sight_without_the_target():
     search = MapSearch.start(CONFIG, [remembered(7, 5.0, 1.0, camera=(8.0, 1.0))], (0.0, 1.0))
     assert search.lookout_xz == (7.0, 1.0)  # 2 m from the place, towards the camera that saw it
     assert search.look((1.0, 1.0), [], in_sight=True) is None and not search.look_again  # too far
-    assert search.look((7.0, 1.2), [], in_sight=False) is None and not search.look_again  # hidden
     assert search.look((7.0, 1.2), [target("toilet", 5.3, 1.0)], in_sight=True) is None  # it is there
     assert search.look((7.0, 1.2), [], in_sight=True) is None and search.look_again
     assert search.look((7.0, 1.2), [], in_sight=True) == 7 and not search.searching and search.absent == [7]
+    hidden = MapSearch.start(CONFIG, [remembered(8, 5.0, 1.0, camera=(8.0, 1.0))], (0.0, 1.0))
+    assert hidden.look((7.0, 1.2), [], in_sight=False) is None  # at the lookout, something in between:
+    assert not hidden.searching and hidden.gave_up == [8] and hidden.absent == []  # given up, not reported
 
 
 def test_in_sight_needs_free_cells_all_the_way():

@@ -20,8 +20,8 @@ confident enough) and tracks the one being tried:
   from the same spot costs no path length) — reported to MRID, a negative observation — and
   the next place is tried, up to
   `memory_attempts`; then LGR from where the robot stands (`found_by` `lgr` if it then finds it);
-- a place that stays unreachable, or costs more than `memory_max_viewpoints`, is given up
-  without a report (nothing was seen there).
+- a place that stays unreachable, costs more than `memory_max_viewpoints`, or is not in sight
+  from its lookout, is given up without a report (nothing was seen there).
 """
 
 from __future__ import annotations
@@ -126,7 +126,11 @@ class MapSearch:
             return None
         self.viewpoints_on_place += 1
         place = self.place_xz
-        if math.dist(xz, self.lookout_xz) > LOOKOUT_RADIUS_M + self.config.goal_tolerance_m or not in_sight:
+        at_lookout = math.dist(xz, self.lookout_xz) <= LOOKOUT_RADIUS_M + self.config.goal_tolerance_m
+        if at_lookout and not in_sight:
+            self.give_up()  # the place cannot be seen from its lookout (something in between): no report
+            return None
+        if not at_lookout:
             if self.viewpoints_on_place > self.config.memory_max_viewpoints:
                 self.give_up()
             return None
