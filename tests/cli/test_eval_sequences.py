@@ -12,6 +12,8 @@ from lgr_cli.evaluation.episodes import main
 
 from tests.simulator.houses import two_rooms
 
+pytestmark = pytest.mark.slow  # four in-process episodes (the ranker's model loads once)
+
 
 @pytest.fixture
 def tiny(monkeypatch):
