@@ -16,6 +16,7 @@ BUILTINS: dict[str, tuple[str, str]] = {
     "router": ("lgr_cli.router:main", "the Zenoh router of a deployment (TLS, users, access control from settings)"),
     "certs": ("lgr_cli.certs:main", "make a local CA, certificates, passwords and secrets for a secure deployment"),
     "eval": ("lgr_cli.evaluation.episodes:main", "run ObjectNav episodes and write results.json and summary.md"),
+    "eval-ranker": ("lgr_cli.evaluation.ranking_quality:main", "log ranking requests with the oracle's order; score ranker variants offline"),
     "perception eval": ("lgr_cli.evaluation.perception:main", "detection quality against the simulator's ground truth"),
     "record": ("lgr_cli.bag:record_main", "record the bus into an MCAP file (Foxglove opens it)"),
     "replay": ("lgr_cli.bag:replay_main", "publish an MCAP recording again, at its pace or as fast as possible"),

@@ -61,6 +61,20 @@ class Target:
     """Geodesic metres from a world point to this instance's success region (inf: unreachable)."""
 
 
+def view_distances(request: RankRequest, viewpoint_xz: tuple[float, float], targets: list[Target],
+                   sector_deg: float) -> dict[str, float | None]:
+    """Each view candidate's oracle key: geodesic metres from the viewpoint to the nearest
+    reachable target instance whose bearing lies in its sector (None: none there)."""
+    here = [(t.distance(*viewpoint_xz), bearing_deg(viewpoint_xz, t.xz)) for t in targets]
+    out: dict[str, float | None] = {}
+    for candidate in request.candidates:
+        if candidate.id.startswith(VIEW_PREFIX):
+            heading = candidate.heading_deg if candidate.heading_deg is not None else 0.0
+            inside = [d for d, b in here if math.isfinite(d) and angle_gap(heading, b) <= sector_deg / 2]
+            out[candidate.id] = min(inside) if inside else None
+    return out
+
+
 def oracle_order(request: RankRequest, viewpoint_xz: tuple[float, float], targets: list[Target],
                  sector_deg: float, frontier_distance: Callable[[str], float]) -> list[int]:
     """The oracle's permutation (module docstring); ties keep candidate order."""

@@ -151,6 +151,11 @@ class InProcessRobot:
             return await self._room_ranker.rank(request)
 
     def _oracle_order(self, request: RankRequest, task: EpisodeTask, xz: tuple[float, float]) -> list[int]:
+        targets, frontier_distance = self._oracle_truth(task)
+        return bounds.oracle_order(request, xz, targets, self.mapper_config.sector_deg, frontier_distance)
+
+    def _oracle_truth(self, task: EpisodeTask) -> tuple[list[bounds.Target], Callable[[str], float]]:
+        """What the oracle reads: the target's instances and a frontier's distance to the target."""
         truth = self.simulator.ground_truth
         frame = truth.frame
 
@@ -177,7 +182,7 @@ class InProcessRobot:
                 return math.inf
             return to_target(*occupancy.to_world(*frontier.representative))
 
-        return bounds.oracle_order(request, xz, targets, self.mapper_config.sector_deg, frontier_distance)
+        return targets, frontier_distance
 
     # -- SimulatorPort --------------------------------------------------------------------------
     async def capture(self, command: CaptureCommand) -> CaptureResult:

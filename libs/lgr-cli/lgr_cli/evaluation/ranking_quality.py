@@ -1,0 +1,522 @@
+"""`lgr eval-ranker`: how much a ranking knows, measured offline against the oracle (issue 13).
+
+    lgr eval-ranker record --set tuning --episodes 6 --seed 1 --out results/rq/tuning.jsonl
+    lgr eval-ranker score results/rq/tuning.jsonl --variants shipped,shuffled,embedding:range=3,embedding:w=0.3
+
+`record` drives episodes in process (the policy of `--policy`, on the real ranker by default)
+and writes, for every viewpoint's ranking request, one JSON line: the query the mapper built
+(target, each view's candidate objects), what the robot's own sensing says about each view
+(every detection with its label, score, range and bearing; the depth's free range; the
+frontiers in the view's sector and the objects the map remembers near them), the answer of the
+ranker that drove, and the oracle's order for the same viewpoint (`bounds.oracle_order`) with
+each view's oracle distance. Two ground-truth facts are logged for diagnosis only (never an
+input of a variant that claims to be a ranker): the room each view looks into and the rooms
+that hold the target.
+
+`score` re-ranks every logged request with each variant and compares it with the oracle:
+
+- `top1`: the variant's first view is the oracle's first;
+- `rank`: the oracle rank (1 = best) of the variant's first view (chance: (n + 1) / 2);
+- `rho`: Spearman correlation of the two orders (chance 0);
+- `ndcg`: NDCG of the variant's order with gain n - oracle rank.
+
+Means are over requests; the interval of each variant's difference in `rho` from the first
+variant is a paired bootstrap over episodes (requests of one episode are not independent).
+
+Variants: `shipped` (the order the logged ranker answered), `shuffled` (chance: a seeded random
+order, averaged over 20 draws), `oracle-room` (diagnosis: the embedding ranker told each
+view's true room), and `embedding[:KEY=VALUE,...]`, the embedding backend's two steps with
+the knobs of `Knobs` (no knob: the shipped backend, which must give `shipped`'s order when the
+log was made with it). The variants only see what the mapper could put into a query: the
+robot's detections, its depth and its map. Evaluation only: this module reads ground truth
+when recording, so no service may import it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import dataclasses
+import json
+import logging
+import math
+import sys
+import zlib
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lgr_cli.evaluation import bounds
+
+log = logging.getLogger(__name__)
+
+
+PROGRESS_M = 2.5
+"""How far into a view (at most) its `progress` distance is measured from."""
+
+
+def _finite(value: float) -> float | None:
+    return round(value, 3) if math.isfinite(value) else None
+
+
+# -- record ---------------------------------------------------------------------------------------
+def _view_facts(view, detections, config, core, sector_deg: float, near_m: float, near_k: int) -> dict:
+    """What the robot's own sensing says about one view (no ground truth)."""
+    from lgr_mapper.occupancy import scan_view
+
+    scan = scan_view(view, config)
+    origin = (float(scan.origin[0]), float(scan.origin[2]))
+    free = scan.free_range
+    dets = []
+    if detections is not None:
+        for view_dets in detections.views:
+            if view_dets.index != view.index:
+                continue
+            for d in view_dets.detections:
+                entry = {"label": d.label, "score": round(d.score, 4),
+                         "range": None if d.range_m is None else round(d.range_m, 3)}
+                if d.position is not None:
+                    entry["xz"] = [round(d.position[0], 3), round(d.position[2], 3)]
+                    entry["bearing"] = round(bounds.bearing_deg(origin, (d.position[0], d.position[2])), 2)
+                dets.append(entry)
+    frontiers = []
+    frame = core.occupancy.frame
+    if frame is not None:
+        for f in core.frontiers:
+            x, z = frame.to_world(*f.representative)
+            bearing = bounds.bearing_deg(origin, (x, z))
+            if bounds.angle_gap(bearing, view.heading_deg) <= sector_deg / 2:
+                frontiers.append({"id": f.id, "xz": [round(x, 3), round(z, 3)], "size": len(f.cells),
+                                  "distance": round(math.dist(origin, (x, z)), 3), "bearing": round(bearing, 2),
+                                  "objects": core.objects.labels_near(x, z, near_k, near_m)})
+    return {"index": view.index, "heading": view.heading_deg, "detections": dets,
+            "free_mean": round(float(np.mean(free)) if len(free) else 0.0, 3),
+            "free_open": round(float(np.mean(free >= scan.max_range - 0.05)) if len(free) else 0.0, 3),
+            "max_range": scan.max_range, "frontiers": frontiers}
+
+
+def make_recording_robot(out, near_m: float = 4.0, near_k: int = 8):
+    """An `InProcessRobot` that logs every view request (module docstring) to `out` (a text file)."""
+    from lgr_simulator import planar
+
+    from lgr_cli.evaluation.inprocess import InProcessRobot
+
+    class RecordingRobot(InProcessRobot):
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            self.last_detections = None
+
+        async def map_after(self, episode_id: str, viewpoint: int):
+            detector = self.detector
+            real = detector.detect
+
+            def keep(views):
+                self.last_detections = real(views)
+                return self.last_detections
+
+            detector.detect = keep
+            try:
+                return await super().map_after(episode_id, viewpoint)
+            finally:
+                del detector.detect
+
+        async def rank(self, request):
+            response = await super().rank(request)
+            if request.candidates and request.candidates[0].id.startswith(bounds.VIEW_PREFIX):
+                try:
+                    out.write(json.dumps(self.record(request, response)) + "\n")
+                    out.flush()
+                except Exception:  # a log line must never stop the episode
+                    log.exception("could not log a ranking request")
+            return response
+
+        def record(self, request, response) -> dict:
+            task, views = self._task, self._views
+            xz = (views.pose.x, views.pose.z)
+            order = self._oracle_order(request, task, xz)
+            truth = self.simulator.ground_truth
+            rooms = [(r.room_type, r.polygon) for r in self.simulator.house.rooms]
+            sector = self.mapper_config.sector_deg
+            by_index = {v.index: v for v in views.views}
+            field, frame = truth.distance_field(task.spec.target_type), truth.frame
+
+            def to_target(x: float, z: float) -> float:
+                row, col = (int(v) for v in frame.to_cell(x, z))
+                best = math.inf  # the nearest navigable cell around the point
+                for r in range(row - 2, row + 3):
+                    for c in range(col - 2, col + 3):
+                        if frame.contains(r, c):
+                            best = min(best, float(field[r, c]) + math.dist((x, z), frame.to_world(r, c)))
+                return best
+
+            records = []
+            for candidate in request.candidates:
+                view = by_index[int(candidate.id[len(bounds.VIEW_PREFIX):])]
+                facts = _view_facts(view, self.last_detections, self.mapper_config, self.core, sector, near_m, near_k)
+                from lgr_mapper.occupancy import scan_view
+
+                scan = scan_view(view, self.mapper_config)
+                facts["true_room"] = bounds.view_room(scan.obstacles, (float(scan.origin[0]), float(scan.origin[2])),
+                                                      rooms, planar.points_in_polygon)
+                facts["objects"] = list(candidate.objects)
+                # Diagnosis: geodesic metres to the target from a few metres into the view (as
+                # far as its depth is free) and from its sector's best frontier.
+                reach = max(0.0, min(PROGRESS_M, float(np.median(scan.free_range)) - 0.3))
+                dx, dz = math.sin(math.radians(view.heading_deg)), math.cos(math.radians(view.heading_deg))
+                facts["progress"] = _finite(to_target(xz[0] + reach * dx, xz[1] + reach * dz))
+                facts["frontier_truth"] = _finite(min((to_target(*f["xz"]) for f in facts["frontiers"]),
+                                                      default=math.inf))
+                records.append(facts)
+            target_rooms = sorted({bounds.ROOM_CATEGORY.get(r.room_type, r.room_type) for r in self.simulator.house.rooms
+                                   for i in truth.instances_of(task.spec.target_type)
+                                   if planar.points_in_polygon(np.array([i.position[0]]), np.array([i.position[2]]),
+                                                               r.polygon)[0]})
+            here = [r for r in rooms if planar.points_in_polygon(np.array([xz[0]]), np.array([xz[1]]), r[1])[0]]
+            return {
+                "house": task.spec.house_id, "episode": task.spec.episode_id, "policy": task.policy,
+                "viewpoint": views.viewpoint, "xz": [round(xz[0], 3), round(xz[1], 3)], "target": request.target,
+                "room_categories": list(request.room_categories), "views": records,
+                "objects": [{"label": o.label, "xz": [round(o.position[0], 3), round(o.position[2], 3)],
+                             "count": o.count} for o in self.core.objects.instances()],
+                "ranking": list(response.ranking), "ranked_by": response.backend,
+                "oracle": [request.candidates[i].id for i in order],
+                "oracle_distance": self._oracle_distances(request, task, xz),
+                "truth": {"target_rooms": target_rooms,
+                          "robot_room": bounds.ROOM_CATEGORY.get(here[0][0], here[0][0]) if here else None},
+            }
+
+        def _oracle_distances(self, request, task, xz) -> dict[str, float | None]:
+            targets, _ = self._oracle_truth(task)
+            distances = bounds.view_distances(request, xz, targets, self.mapper_config.sector_deg)
+            return {k: None if v is None else round(v, 3) for k, v in distances.items()}
+
+    return RecordingRobot
+
+
+async def record(houses: list[Path], episodes: int, seed: int, policy: str, out_path: Path,
+                 max_viewpoints: int = 40) -> int:
+    """Drive `episodes` episodes per house with `policy` and log every view request; returns how
+    many requests were logged."""
+    from lgr_cli.evaluation.episodes import _guarded, house_ref, sample_inprocess
+    from lgr_cli.evaluation.runner import EpisodeTask
+
+    refs = [house_ref(p, inline=False) for p in houses]
+    sampled = await sample_inprocess(refs, episodes, seed)
+    tasks = [EpisodeTask(spec, ref, policy, seed, max_viewpoints) for index in range(episodes)
+             for ref, specs in sampled.values() if index < len(specs) for spec in [specs[index]]]
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    with out_path.open("w") as out:
+        robot = make_recording_robot(out)("rq0")
+        try:
+            for number, task in enumerate(tasks, 1):
+                result = await _guarded(robot, task)
+                print(f"[{number}/{len(tasks)}] {task.spec.house_id} {task.spec.episode_id}: spl {result.spl:.3f} "
+                      f"{result.stop_reason}", file=sys.stderr, flush=True)
+        finally:
+            robot.close()
+    return sum(1 for _ in out_path.open())
+
+
+# -- score ----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Knobs:
+    """What an `embedding` variant changes in the backend's two steps (defaults: the shipped
+    backend). Every input is the robot's own sensing, the model's embeddings, or a setting."""
+
+    w: float = 0.7
+    """room_weight: the room term's weight against the object term."""
+    T: float = 0.1
+    """room temperature of an empty view's soft maximum over rooms."""
+    range: float = math.inf
+    """Only detections nearer than this (m) describe a view."""
+    min_score: float = 0.0
+    classify: str = "mean"
+    """How a view's objects vote for a room: `mean` (shipped) or `max` of the cosines."""
+    soft: float = 0.0
+    """0: the room term is the target's affinity to the view's best room (shipped); > 0: the
+    expectation over rooms with P(room | view) = softmax(room scores / soft)."""
+    empty: str = "prior"
+    """A view with no object: `prior` (shipped soft maximum), `last`, `first`."""
+    frontier: float = 0.0
+    """> 0: the objects remembered near the frontiers in the view's sector are added to its
+    objects (those within this many metres of a frontier's representative)."""
+    frontier_only: int = 0
+    """1: a view is described by the frontier objects alone."""
+    open: float = 0.0
+    """Added: `open` x the share of the view's depth columns that see beyond the map range."""
+    nofront: float = 0.0
+    """Subtracted from a view with no frontier in its sector."""
+    novelty: float = 0.0
+    """> 0: objects within this many metres of the robot are left out (they show the room it stands in)."""
+    seen: float = 1.0
+    """Scales the object term ((1 - w) x max cos(target, object))."""
+
+    @classmethod
+    def parse(cls, text: str) -> Knobs:
+        values: dict[str, object] = {}
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        for item in filter(None, (p.strip() for p in text.split(","))):
+            key, eq, value = item.partition("=")
+            if not eq or key not in fields:
+                raise ValueError(f"bad knob {item!r}; knobs: {sorted(fields)}")
+            kind = type(getattr(cls(), key))
+            values[key] = value if kind is str else kind(float(value))
+        return cls(**values)
+
+
+class EmbeddingScorer:
+    """The embedding backend's vectors, and its two steps with `Knobs`."""
+
+    def __init__(self, backend=None) -> None:
+        if backend is None:
+            from lgr_ranker.backends.embedding import EmbeddingBackend
+            from lgr_ranker.settings import RankerConfig, RankerSettings
+
+            backend = EmbeddingBackend.from_config(RankerConfig.from_settings(RankerSettings()))
+        self.backend = backend
+
+    def objects(self, record: dict, view: dict, knobs: Knobs) -> tuple[str, ...]:
+        from lgr_ranker.query import normalise_label
+
+        labels = set()
+        robot = record["xz"]
+        for d in view["detections"]:
+            if d["score"] < knobs.min_score or (d["range"] is not None and d["range"] > knobs.range):
+                continue
+            if knobs.novelty > 0 and "xz" in d and math.dist(d["xz"], robot) < knobs.novelty:
+                continue
+            labels.add(d["label"])
+        if knobs.frontier_only:
+            labels = set()
+        if knobs.frontier > 0 or knobs.frontier_only:
+            reach = knobs.frontier or 4.0
+            for f in view["frontiers"]:
+                for o in record["objects"]:
+                    if math.dist(o["xz"], f["xz"]) <= reach:
+                        labels.add(o["label"])
+        return tuple(sorted({normalise_label(x) for x in labels} - {""}))
+
+    def scores(self, record: dict, knobs: Knobs, given_rooms: list[str | None] | None = None) -> list[float]:
+        """One score per view (higher first); blocked views pushed below all others."""
+        b = self.backend
+        from lgr_ranker.query import normalise_label
+
+        categories = tuple(record["room_categories"])
+        rooms = b.room_matrix(categories)
+        target = b.vector(b.texts.target.format(target=normalise_label(record["target"])))
+        target_room = rooms @ target
+        allowed = [i for i, n in enumerate(categories) if n.lower() not in b.texts.no_room]
+        out = []
+        for k, view in enumerate(record["views"]):
+            objects = self.objects(record, view, knobs)
+            matrix = b.object_matrix(objects)
+            cos = matrix @ rooms.T
+            room_scores = cos.mean(axis=0) if knobs.classify == "mean" else cos.max(axis=0)
+            if given_rooms is not None and given_rooms[k] is not None:
+                room_scores = np.array([1.0 if n == given_rooms[k] else 0.0 for n in categories])
+            room = int(np.argmax(room_scores))
+            seen = float(np.max(matrix @ target))
+            if objects or (given_rooms is not None and given_rooms[k] is not None):
+                if knobs.soft > 0:
+                    z = room_scores[allowed] / knobs.soft
+                    p = np.exp(z - z.max())
+                    affinity = float(p @ target_room[allowed] / p.sum())
+                else:
+                    affinity = float(target_room[room])
+            else:
+                values = target_room[allowed] if allowed else target_room
+                top = float(values.max())
+                affinity = top + knobs.T * float(np.log(np.mean(np.exp((values - top) / knobs.T))))
+            score = knobs.w * affinity + (1 - knobs.w) * knobs.seen * seen
+            score += knobs.open * view["free_open"]
+            if not view["frontiers"]:
+                score -= knobs.nofront
+            if not objects and knobs.empty != "prior":
+                score = 10.0 if knobs.empty == "first" else -10.0
+            blocked = bool(objects) and categories[room].lower() in b.texts.no_room and knobs.soft <= 0
+            out.append(round(score, 6) - (100.0 if blocked else 0.0))
+        return out
+
+
+def order_of(scores: list[float]) -> list[int]:
+    return sorted(range(len(scores)), key=lambda i: (-scores[i], i))
+
+
+def metrics(order: list[int], oracle_rank: list[int]) -> dict[str, float]:
+    """`order`: candidate indexes best first; `oracle_rank[i]`: the oracle's 1-based rank of i."""
+    n = len(order)
+    top = oracle_rank[order[0]]
+    rank = [0] * n
+    for r, i in enumerate(order, 1):
+        rank[i] = r
+    d2 = sum((rank[i] - oracle_rank[i]) ** 2 for i in range(n))
+    rho = 1 - 6 * d2 / (n * (n * n - 1)) if n > 1 else 0.0
+    gain = [n - oracle_rank[i] for i in order]
+    ideal = sorted((n - r for r in oracle_rank), reverse=True)
+    dcg = sum(g / math.log2(p + 2) for p, g in enumerate(gain))
+    idcg = sum(g / math.log2(p + 2) for p, g in enumerate(ideal)) or 1.0
+    return {"top1": float(top == 1), "rank": float(top), "rho": rho, "ndcg": dcg / idcg}
+
+
+def oracle_ranks(record: dict) -> list[int]:
+    ids = [f"{bounds.VIEW_PREFIX}{v['index']}" for v in record["views"]]
+    position = {cid: r for r, cid in enumerate(record["oracle"], 1)}
+    return [position[c] for c in ids]
+
+
+def informative(record: dict) -> bool:
+    """The oracle sees a reachable target instance in some view's sector."""
+    return any(v is not None for v in record["oracle_distance"].values())
+
+
+Variant = Callable[[dict], list[list[int]]]
+"""A logged request -> one or more orders (several: averaged, e.g. random draws)."""
+
+
+def build_variant(spec: str, scorer: Callable[[], EmbeddingScorer]) -> Variant:
+    name, _, rest = spec.partition(":")
+    if name == "shipped":
+        def shipped(record):
+            ids = [f"{bounds.VIEW_PREFIX}{v['index']}" for v in record["views"]]
+            return [[ids.index(c) for c in record["ranking"]]]
+        return shipped
+    if name == "shuffled":
+        def shuffled(record):
+            n = len(record["views"])
+            rng = np.random.default_rng([zlib.crc32(record["episode"].encode()), record["viewpoint"]])
+            return [[int(i) for i in rng.permutation(n)] for _ in range(20)]
+        return shuffled
+    if name in ("embedding", "oracle-room"):
+        knobs = Knobs.parse(rest)
+
+        def embedding(record):
+            given = [v.get("true_room") for v in record["views"]] if name == "oracle-room" else None
+            return [order_of(scorer().scores(record, knobs, given))]
+        return embedding
+    raise ValueError(f"unknown variant {spec!r}: shipped, shuffled, embedding[:k=v,...], oracle-room[:k=v,...]")
+
+
+def load(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def score(records: list[dict], specs: list[str], only_informative: bool = False, boot: int = 1000,
+          seed: int = 0) -> list[dict]:
+    """One row per variant: mean metrics over requests, and the paired bootstrap interval (over
+    episodes) of its mean `rho` minus the first variant's."""
+    cache: list[EmbeddingScorer] = []
+
+    def scorer() -> EmbeddingScorer:
+        if not cache:
+            cache.append(EmbeddingScorer())
+        return cache[0]
+
+    chosen = [r for r in records if informative(r)] if only_informative else records
+    per_variant = []
+    for spec in specs:
+        variant = build_variant(spec, scorer)
+        rows = []
+        for record in chosen:
+            truth = oracle_ranks(record)
+            draws = [metrics(order, truth) for order in variant(record)]
+            rows.append({k: float(np.mean([d[k] for d in draws])) for k in draws[0]})
+        per_variant.append(rows)
+    episodes = sorted({r["episode"] for r in chosen})
+    index = {e: i for i, e in enumerate(episodes)}
+    groups = np.array([index[r["episode"]] for r in chosen])
+    rng = np.random.default_rng(seed)
+    samples = [rng.integers(0, len(episodes), len(episodes)) for _ in range(boot)] if episodes else []
+    base = np.array([row["rho"] for row in per_variant[0]]) if per_variant else np.array([])
+    out = []
+    for spec, rows in zip(specs, per_variant):
+        row = {"variant": spec, "requests": len(rows)}
+        for key in ("top1", "rank", "rho", "ndcg"):
+            row[key] = float(np.mean([r[key] for r in rows])) if rows else math.nan
+        diff = np.array([r["rho"] for r in rows]) - base
+        per_episode = np.array([diff[groups == i].mean() for i in range(len(episodes))]) if episodes else diff
+        means = [per_episode[s].mean() for s in samples] if samples else [0.0]
+        row["d_rho"] = float(per_episode.mean()) if len(per_episode) else math.nan
+        row["d_rho_lo"], row["d_rho_hi"] = (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
+        out.append(row)
+    return out
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["| variant | requests | top1 | top rank | rho | ndcg | d rho vs first [95 %] |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['variant']} | {r['requests']} | {r['top1']:.3f} | {r['rank']:.2f} | {r['rho']:+.3f} | "
+                     f"{r['ndcg']:.3f} | {r['d_rho']:+.3f} [{r['d_rho_lo']:+.3f}, {r['d_rho_hi']:+.3f}] |")
+    return "\n".join(lines)
+
+
+# -- command --------------------------------------------------------------------------------------
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    from lgr_cli.evaluation.sets import SETS
+
+    parser = argparse.ArgumentParser(prog="lgr eval-ranker", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    rec = sub.add_parser("record", help="drive episodes in process and log every view request with the oracle's order")
+    rec.add_argument("--house", action="append", default=[], type=Path)
+    rec.add_argument("--set", choices=sorted(SETS), dest="house_set")
+    rec.add_argument("--houses-dir", type=Path, default=Path("data/houses"))
+    rec.add_argument("--generated-dir", type=Path, default=Path("results/houses"))
+    rec.add_argument("--only", default="", help="comma-separated house ids of the set to keep (split a set over processes)")
+    rec.add_argument("--episodes", type=int, default=5, help="per house")
+    rec.add_argument("--seed", type=int, default=1)
+    rec.add_argument("--policy", default="lgr-fused", help="POLICY[@RANKER][+NOISE] that drives (default lgr-fused)")
+    rec.add_argument("--max-viewpoints", type=int, default=40)
+    rec.add_argument("--out", type=Path, required=True, help="the log (JSON lines)")
+    sco = sub.add_parser("score", help="score ranking variants against the oracle on logs")
+    sco.add_argument("logs", nargs="+", type=Path)
+    sco.add_argument("--variants", default="shipped,shuffled,embedding")
+    sco.add_argument("--informative", action="store_true",
+                     help="only requests where the oracle sees a reachable target in some view's sector")
+    sco.add_argument("--json", type=Path, default=None, help="also write the rows here")
+    args = parser.parse_args(argv)
+    if args.command == "record":
+        from lgr_cli.evaluation.sets import house_files
+
+        if args.house_set:
+            args.house = [*house_files(args.house_set, args.generated_dir, args.houses_dir), *args.house]
+        if args.only:
+            keep = {h.strip() for h in args.only.split(",")}
+            args.house = [h for h in args.house if h.stem in keep]
+        if not args.house:
+            parser.error("give --house FILE or --set tuning (and --only that matches)")
+        if args.house_set == "report":
+            log.warning("recording on the report set: nothing may be chosen on it")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    from lgr_common.logs import setup_logging
+
+    args = parse_args(argv)
+    setup_logging("eval-ranker", "WARNING")
+    if args.command == "record":
+        count = asyncio.run(record(args.house, args.episodes, args.seed, args.policy, args.out, args.max_viewpoints))
+        print(f"{count} requests logged to {args.out}")
+        return 0
+    records = [r for path in args.logs for r in load(path)]
+    rows = score(records, [v.strip() for v in _split(args.variants)], args.informative)
+    print(table(rows))
+    if args.json is not None:
+        args.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+def _split(text: str) -> Iterable[str]:
+    """Variants are separated by `;` or by `,` outside a variant's knob list (`a,b:k=1,j=2;c`)."""
+    if ";" in text:
+        return [t for t in text.split(";") if t.strip()]
+    out: list[str] = []
+    for part in text.split(","):
+        if out and "=" in part and ":" in out[-1] and ":" not in part:
+            out[-1] += "," + part
+        else:
+            out.append(part)
+    return [t for t in out if t.strip()]
