@@ -246,6 +246,10 @@ class Knobs:
     """1: a view is described by the frontier objects alone."""
     open: float = 0.0
     """Added: `open` x the share of the view's depth columns that see beyond the map range."""
+    wall: float = 0.0
+    """> 0: a view whose depth is free for less than this many metres on average is blocked (the
+    paper's `wall`, from the robot's depth rather than from the model): it ranks after every
+    open view."""
     nofront: float = 0.0
     """Subtracted from a view with no frontier in its sector."""
     novelty: float = 0.0
@@ -336,6 +340,7 @@ class EmbeddingScorer:
             if not objects and knobs.empty != "prior":
                 score = 10.0 if knobs.empty == "first" else -10.0
             blocked = bool(objects) and categories[room].lower() in b.texts.no_room and knobs.soft <= 0
+            blocked = blocked or (knobs.wall > 0 and view["free_mean"] < knobs.wall)
             out.append(round(score, 6) - (100.0 if blocked else 0.0))
         return out
 
@@ -360,10 +365,26 @@ def metrics(order: list[int], oracle_rank: list[int]) -> dict[str, float]:
     return {"top1": float(top == 1), "rank": float(top), "rho": rho, "ndcg": dcg / idcg}
 
 
-def oracle_ranks(record: dict) -> list[int]:
+TRUTHS = ("oracle", "progress", "frontier")
+"""What a variant is compared with: the oracle's order (`bounds.oracle_order`, what the
+`@oracle` runs drive on), the views ordered by the geodesic distance to the target from a few
+metres into each (`progress`), or by that of the best frontier in each view's sector
+(`frontier`; views without one last). Ties keep the oracle's order."""
+
+
+def oracle_ranks(record: dict, truth: str = "oracle") -> list[int]:
+    """The 1-based rank of each view (in record order) under `truth`."""
     ids = [f"{bounds.VIEW_PREFIX}{v['index']}" for v in record["views"]]
     position = {cid: r for r, cid in enumerate(record["oracle"], 1)}
-    return [position[c] for c in ids]
+    if truth == "oracle":
+        return [position[c] for c in ids]
+    key = "progress" if truth == "progress" else "frontier_truth"
+    values = [v.get(key) for v in record["views"]]
+    order = sorted(range(len(ids)), key=lambda i: (values[i] is None, values[i] or 0.0, position[ids[i]]))
+    ranks = [0] * len(ids)
+    for r, i in enumerate(order, 1):
+        ranks[i] = r
+    return ranks
 
 
 def informative(record: dict) -> bool:
@@ -403,14 +424,14 @@ def load(path: Path) -> list[dict]:
 
 
 def score(records: list[dict], specs: list[str], only_informative: bool = False, boot: int = 1000,
-          seed: int = 0) -> list[dict]:
+          seed: int = 0, truth: str = "oracle", scorer_factory: Callable[[], EmbeddingScorer] | None = None) -> list[dict]:
     """One row per variant: mean metrics over requests, and the paired bootstrap interval (over
     episodes) of its mean `rho` minus the first variant's."""
     cache: list[EmbeddingScorer] = []
 
     def scorer() -> EmbeddingScorer:
         if not cache:
-            cache.append(EmbeddingScorer())
+            cache.append(scorer_factory() if scorer_factory is not None else EmbeddingScorer())
         return cache[0]
 
     chosen = [r for r in records if informative(r)] if only_informative else records
@@ -419,8 +440,8 @@ def score(records: list[dict], specs: list[str], only_informative: bool = False,
         variant = build_variant(spec, scorer)
         rows = []
         for record in chosen:
-            truth = oracle_ranks(record)
-            draws = [metrics(order, truth) for order in variant(record)]
+            ranks = oracle_ranks(record, truth)
+            draws = [metrics(order, ranks) for order in variant(record)]
             rows.append({k: float(np.mean([d[k] for d in draws])) for k in draws[0]})
         per_variant.append(rows)
     episodes = sorted({r["episode"] for r in chosen})
@@ -475,6 +496,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     sco.add_argument("--variants", default="shipped,shuffled,embedding")
     sco.add_argument("--informative", action="store_true",
                      help="only requests where the oracle sees a reachable target in some view's sector")
+    sco.add_argument("--truth", choices=TRUTHS, default="oracle", help="what the variants are compared with")
     sco.add_argument("--json", type=Path, default=None, help="also write the rows here")
     args = parser.parse_args(argv)
     if args.command == "record":
@@ -502,7 +524,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{count} requests logged to {args.out}")
         return 0
     records = [r for path in args.logs for r in load(path)]
-    rows = score(records, [v.strip() for v in _split(args.variants)], args.informative)
+    rows = score(records, [v.strip() for v in _split(args.variants)], args.informative, truth=args.truth)
     print(table(rows))
     if args.json is not None:
         args.json.write_text(json.dumps(rows, indent=1))
