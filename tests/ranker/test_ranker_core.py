@@ -49,8 +49,15 @@ async def test_from_settings_builds_the_embedding_backend_by_default() -> None:
         await ranker.close()
 
 
+def hard_rooms(loaded: EmbeddingBackend) -> EmbeddingBackend:
+    """The backend before issue 13's change (the view's best room only, room weight 0.7, no
+    exploration term), sharing `loaded`'s model: the behaviour the next two tests pin."""
+    return EmbeddingBackend(lambda: loaded._ensure_loaded(), loaded.texts, room_weight=0.7, room_softness=0.0,
+                            frontier_weight=0.0)
+
+
 async def test_two_steps_classify_then_rank(embedding_backend) -> None:
-    response = await ranker_for(embedding_backend).rank(request())
+    response = await ranker_for(hard_rooms(embedding_backend)).rank(request())
     # The model's own rooms (no room text names an object): most are right; a sofa with a
     # television lands on `wall` and a dining table on `kitchen`, as the model sees them.
     assert response.rooms == {"v0": "bedroom", "v1": "kitchen", "v2": "bathroom", "v3": "wall", "v4": "wall",
@@ -74,7 +81,7 @@ async def test_an_empty_view_ranks_as_an_unknown_room(embedding_backend) -> None
     views = [{"id": "bed", "objects": ["bed", "pillow"]}, {"id": "empty", "objects": []},
              {"id": "kitchen", "objects": ["refrigerator", "stove"]},
              {"id": "bath", "objects": ["sink", "towel", "bathtub"]}]
-    ranker = ranker_for(embedding_backend)
+    ranker = ranker_for(hard_rooms(embedding_backend))
     toilet = await ranker.rank(RankRequest.model_validate({"target": "toilet", "candidates": views}))
     assert toilet.ranking[:2] == ["bath", "empty"] and toilet.rooms["empty"] == "wall"
     bed = await ranker.rank(RankRequest.model_validate({"target": "bed", "candidates": views}))
@@ -91,6 +98,32 @@ async def test_an_empty_view_ranks_as_an_unknown_room(embedding_backend) -> None
     cold = EmbeddingBackend(embedding_backend._load, embedding_backend.texts, room_temperature=0.001)
     assert cold.unknown_room_affinity(target_room, rooms) == pytest.approx(0.7, abs=0.01)
     assert cold.fingerprint != embedding_backend.fingerprint  # the cache key changes with it
+
+
+async def test_default_room_term_is_soft_and_frontier_cells_add_an_exploration_term(embedding_backend) -> None:
+    """The defaults chosen on the tuning set with `lgr eval-ranker` (navigator README): a view's
+    room term is the target's affinity expected over P(room | view), and a candidate's
+    `frontier_cells` (the robot's map) add min(1, cells / 200) x frontier_weight."""
+    backend = embedding_backend
+    assert backend.room_softness > 0 and backend.frontier_weight > 0
+    target_room = np.array([0.7, 0.3, 0.35, 0.9])
+    categories = ("bathroom", "bedroom", "kitchen", "wall")
+    votes = np.array([0.5, 0.45, 0.1, 0.9])  # `wall` is left out of the expectation
+    soft = backend.room_affinity(votes, target_room, categories)
+    assert 0.3 < soft < 0.7
+    hard = hard_rooms(backend)
+    assert hard.room_affinity(votes, target_room, categories) == 0.9  # the best room, `wall` included
+    views = [{"id": "a", "objects": []}, {"id": "b", "objects": [], "frontier_cells": 300},
+             {"id": "c", "objects": [], "frontier_cells": 50}]
+    ranker = ranker_for(backend)
+    response = await ranker.rank(RankRequest.model_validate({"target": "toilet", "candidates": views}))
+    assert response.ranking == ["b", "c", "a"]
+    assert (await ranker_for(hard).rank(RankRequest.model_validate(
+        {"target": "toilet", "candidates": views}))).ranking == ["a", "b", "c"]  # weight 0: ties, in order
+    plain = normalise(RankRequest.model_validate({"target": "toilet", "candidates": views[:1]}), "paper")
+    with_cells = normalise(RankRequest.model_validate({"target": "toilet", "candidates": [
+        {"id": "a", "objects": [], "frontier_cells": 3}]}), "paper")
+    assert ranker.key(plain) != ranker.key(with_cells)  # what the map says is part of the cache key
 
 
 async def test_the_target_in_view_ranks_first(embedding_backend) -> None:

@@ -133,7 +133,9 @@ class MapperCore:
         position = (views.pose.x, views.pose.z)
         ordered = sorted(views.views, key=lambda v: v.index)
         candidates = [RankCandidate(id=f"{VIEW_PREFIX}{v.index}", heading_deg=v.heading_deg,
-                                    objects=self._view_objects(detections, v.index)) for v in ordered]
+                                    objects=self._view_objects(detections, v.index),
+                                    frontier_cells=self.frontier_cells_towards(position, v.heading_deg))
+                      for v in ordered]
         requests = [(self._request(candidates),
                      _Pending("views", views.viewpoint, position, [v.heading_deg for v in ordered], []))]
         if wants_list_query(len(self.frontiers), self.config.list_query_max_frontiers):
@@ -152,6 +154,21 @@ class MapperCore:
         for request, pending in requests:
             self._pending[request.request_id] = pending  # type: ignore[index]
         return [request for request, _ in requests]
+
+    def frontier_cells_towards(self, position: tuple[float, float], heading_deg: float) -> int:
+        """How many cells of the current frontiers lie in a view's sector: the cells of every
+        frontier whose representative's bearing from `position` is within half a sector of the
+        view's heading (what the ranker's exploration term reads)."""
+        frame = self.occupancy.frame
+        if frame is None:
+            return 0
+        cells = 0
+        for frontier in self.frontiers:
+            x, z = frame.to_world(*frontier.representative)
+            bearing = math.degrees(math.atan2(x - position[0], z - position[1])) % 360.0
+            if abs((bearing - heading_deg + 180.0) % 360.0 - 180.0) <= self.config.sector_deg / 2:
+                cells += len(frontier.cells)
+        return cells
 
     def _view_objects(self, detections: DetectionsMessage | None, index: int) -> list[str]:
         if detections is None:

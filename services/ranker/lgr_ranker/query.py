@@ -28,6 +28,8 @@ def normalise_label(text: str) -> str:
 class Candidate:
     id: str
     objects: tuple[str, ...]
+    frontier_cells: int | None = None
+    """From the request (the robot's map, not the model): see `RankCandidate.frontier_cells`."""
 
 
 @dataclass(frozen=True)
@@ -43,7 +45,8 @@ class Query:
         """Everything that determines the answer, as JSON-ready values (for the cache key)."""
         return {
             "target": self.target,
-            "candidates": [[c.id, list(c.objects)] for c in self.candidates],
+            "candidates": [[c.id, list(c.objects)] + ([] if c.frontier_cells is None else [c.frontier_cells])
+                           for c in self.candidates],
             "rooms": list(self.room_categories),
             "style": self.style,
         }
@@ -56,7 +59,7 @@ def normalise(request: RankRequest, default_style: PromptStyle) -> Query:
     return Query(
         target=normalise_label(request.target) or request.target.strip().lower(),
         candidates=tuple(
-            Candidate(c.id, tuple(sorted({normalise_label(o) for o in c.objects} - {""})))
+            Candidate(c.id, tuple(sorted({normalise_label(o) for o in c.objects} - {""})), c.frontier_cells)
             for c in request.candidates
         ),
         room_categories=tuple(r.strip() for r in request.room_categories),

@@ -50,8 +50,14 @@ class RankerSettings(LgrSettings):
     user cache (`~/.cache/lgr/gemma-3-270m-q4_k_m.gguf`)."""
     ranker_llm_file: Path | None = None
     """A TOML file replacing the `llm` backend's packaged templates (`backends/llm.toml`)."""
-    ranker_room_weight: Annotated[float, Field(ge=0, le=1)] = 0.7
+    ranker_room_weight: Annotated[float, Field(ge=0, le=1)] = 0.5
     """Embedding backend: weight of target-to-room affinity against target-to-object affinity."""
+    ranker_room_softness: Annotated[float, Field(ge=0, le=10)] = 0.05
+    """Embedding backend: temperature of P(room | view) = softmax(room scores / softness), over
+    which a view's room term is the expected target-to-room affinity; 0: the best room only."""
+    ranker_frontier_weight: Annotated[float, Field(ge=0, le=10)] = 0.5
+    """Embedding backend: weight of the exploration term, min(1, frontier cells / 200) of a
+    candidate that carries `frontier_cells` (0: rank by knowledge alone)."""
     ranker_room_temperature: Annotated[float, Field(gt=0, le=10)] = 0.1
     """Embedding backend: temperature of the room prior that scores a view with no detection
     (the soft maximum of the target's room affinities; small = optimistic, large = their mean)."""
@@ -118,8 +124,10 @@ class RankerConfig:
     rooms_file: Path | None = None
     model_path: Path | None = None
     llm_file: Path | None = None
-    room_weight: float = 0.7
+    room_weight: float = 0.5
     room_temperature: float = 0.1
+    room_softness: float = 0.05
+    frontier_weight: float = 0.5
     torch_threads: int = 1
     device: str = "cpu"
     timeout_s: float = 60.0
@@ -149,6 +157,8 @@ class RankerConfig:
             llm_file=settings.ranker_llm_file,
             room_weight=settings.ranker_room_weight,
             room_temperature=settings.ranker_room_temperature,
+            room_softness=settings.ranker_room_softness,
+            frontier_weight=settings.ranker_frontier_weight,
             torch_threads=settings.ranker_torch_threads,
             device=settings.ranker_device,
             timeout_s=settings.ranker_timeout_s,

@@ -161,6 +161,7 @@ def make_recording_robot(out, near_m: float = 4.0, near_k: int = 8):
                 facts["true_room"] = bounds.view_room(scan.obstacles, (float(scan.origin[0]), float(scan.origin[2])),
                                                       rooms, planar.points_in_polygon)
                 facts["objects"] = list(candidate.objects)
+                facts["frontier_cells"] = candidate.frontier_cells
                 # Diagnosis: geodesic metres to the target from a few metres into the view (as
                 # far as its depth is free) and from its sector's best frontier.
                 reach = max(0.0, min(PROGRESS_M, float(np.median(scan.free_range)) - 0.3))
@@ -223,9 +224,10 @@ async def record(houses: list[Path], episodes: int, seed: int, policy: str, out_
 @dataclass(frozen=True)
 class Knobs:
     """What an `embedding` variant changes in the backend's two steps (defaults: the shipped
-    backend). Every input is the robot's own sensing, the model's embeddings, or a setting."""
+    backend's defaults; `w=0.7,soft=0,fsize=0` is the backend before issue 13's change). Every
+    input is the robot's own sensing, the model's embeddings, or a setting."""
 
-    w: float = 0.7
+    w: float = 0.5
     """room_weight: the room term's weight against the object term."""
     T: float = 0.1
     """room temperature of an empty view's soft maximum over rooms."""
@@ -234,7 +236,7 @@ class Knobs:
     min_score: float = 0.0
     classify: str = "mean"
     """How a view's objects vote for a room: `mean` (shipped) or `max` of the cosines."""
-    soft: float = 0.0
+    soft: float = 0.05
     """0: the room term is the target's affinity to the view's best room (shipped); > 0: the
     expectation over rooms with P(room | view) = softmax(room scores / soft)."""
     empty: str = "prior"
@@ -252,6 +254,8 @@ class Knobs:
     open view."""
     nofront: float = 0.0
     """Subtracted from a view with no frontier in its sector."""
+    fsize: float = 0.5
+    """Added: `fsize` x min(1, frontier cells in the view's sector / 200)."""
     novelty: float = 0.0
     """> 0: objects within this many metres of the robot are left out (they show the room it stands in)."""
     seen: float = 1.0
@@ -337,6 +341,9 @@ class EmbeddingScorer:
             score += knobs.open * view["free_open"]
             if not view["frontiers"]:
                 score -= knobs.nofront
+            cells = view.get("frontier_cells")  # what the mapper sent (logs from before it did: the sector's)
+            cells = sum(f["size"] for f in view["frontiers"]) if cells is None else cells
+            score += knobs.fsize * min(1.0, cells / 200.0)
             if not objects and knobs.empty != "prior":
                 score = 10.0 if knobs.empty == "first" else -10.0
             blocked = bool(objects) and categories[room].lower() in b.texts.no_room and knobs.soft <= 0

@@ -30,6 +30,10 @@ class RankCandidate(Model):
     id: Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=64)]
     objects: Annotated[list[Word], Field(max_length=256)] = Field(default_factory=list)
     heading_deg: Annotated[float, Field(allow_inf_nan=False)] | None = None
+    frontier_cells: Annotated[int, Field(ge=0)] | None = None
+    """The robot's own map: how many frontier cells lie in this candidate's direction (the
+    mapper counts the cells of the frontiers whose representative falls in a view's sector),
+    i.e. how much unexplored space it leads to. None: not known (a client that has no map)."""
 
 
 class RankRequest(Model):

@@ -122,15 +122,23 @@ def load_minilm(device: str = "cpu", threads: int = 1) -> Encode:
     return encode
 
 
+FULL_FRONTIER_CELLS = 200
+"""Frontier cells (0.05 m each: 10 m of frontier) at which the exploration term saturates."""
+
+
 class EmbeddingBackend(LocalModelBackend[Encode]):
     def __init__(self, load: Callable[[], Encode], texts: RoomTexts, *, model: str = "all-MiniLM-L6-v2",
-                 room_weight: float = 0.7, room_temperature: float = 0.1, max_texts: int = 50_000) -> None:
+                 room_weight: float = 0.5, room_temperature: float = 0.1, room_softness: float = 0.05,
+                 frontier_weight: float = 0.5, max_texts: int = 50_000) -> None:
         self.name = f"embedding:{model}"
         self.fingerprint = hashlib.sha256(
-            f"{model}|{texts.digest}|{room_weight!r}|{room_temperature!r}".encode()).hexdigest()[:16]
+            f"{model}|{texts.digest}|{room_weight!r}|{room_temperature!r}|{room_softness!r}|{frontier_weight!r}"
+            .encode()).hexdigest()[:16]
         self.texts = texts
         self.room_weight = room_weight
         self.room_temperature = room_temperature
+        self.room_softness = room_softness
+        self.frontier_weight = frontier_weight
         # One thread: torch work never runs on the event loop, and never two encodes at once.
         super().__init__(load, "ranker-embedding")
         self._vectors: OrderedDict[str, np.ndarray] = OrderedDict()
@@ -139,7 +147,8 @@ class EmbeddingBackend(LocalModelBackend[Encode]):
     @classmethod
     def from_config(cls, config: RankerConfig) -> EmbeddingBackend:
         return cls(lambda: load_minilm(config.device, config.torch_threads), RoomTexts.load(config.rooms_file),
-                   model=config.model, room_weight=config.room_weight, room_temperature=config.room_temperature)
+                   model=config.model, room_weight=config.room_weight, room_temperature=config.room_temperature,
+                   room_softness=config.room_softness, frontier_weight=config.frontier_weight)
 
     # The synchronous core (runs on the backend's thread).
 
@@ -181,19 +190,43 @@ class EmbeddingBackend(LocalModelBackend[Encode]):
         top = float(values.max())
         return top + t * float(np.log(np.mean(np.exp((values - top) / t))))
 
+    def room_affinity(self, room_scores: np.ndarray, target_room: np.ndarray, categories: tuple[str, ...]) -> float:
+        """Step 2's room term for a view with objects: the target's affinity to the view's best
+        room (`room_softness` 0), else its expectation under P(room | view) = softmax(room
+        scores / softness) over the rooms (`no_room` ones left out)."""
+        if self.room_softness <= 0:
+            return float(target_room[int(np.argmax(room_scores))])
+        rooms = [i for i, name in enumerate(categories) if name.lower() not in self.texts.no_room] or list(
+            range(len(categories)))
+        z = room_scores[rooms] / self.room_softness
+        p = np.exp(z - z.max())
+        return float(p @ target_room[rooms] / p.sum())
+
+    def exploration(self, frontier_cells: int | None) -> float:
+        """The exploration term: how much unexplored space the robot's map puts in the
+        candidate's direction, saturating at `FULL_FRONTIER_CELLS` (0 when not given)."""
+        if frontier_cells is None:
+            return 0.0
+        return self.frontier_weight * min(1.0, frontier_cells / FULL_FRONTIER_CELLS)
+
     def rank_sync(self, query: Query) -> RankOutcome:
         rooms = self.room_matrix(query.room_categories)
         target = self.vector(self.texts.target.format(target=query.target))
         target_room = rooms @ target
         scores, labels, blocked = [], [], []
         for candidate in query.candidates:
-            room = int(np.argmax(self.room_scores(candidate.objects, rooms)))
+            room_scores = self.room_scores(candidate.objects, rooms)
+            room = int(np.argmax(room_scores))
             seen = float(np.max(self.object_matrix(candidate.objects) @ target))
-            affinity = float(target_room[room]) if candidate.objects else self.unknown_room_affinity(
-                target_room, query.room_categories)
-            scores.append(round(self.room_weight * affinity + (1 - self.room_weight) * seen, 6))
+            affinity = self.room_affinity(room_scores, target_room, query.room_categories) if candidate.objects \
+                else self.unknown_room_affinity(target_room, query.room_categories)
+            score = self.room_weight * affinity + (1 - self.room_weight) * seen + self.exploration(
+                candidate.frontier_cells)
+            scores.append(round(score, 6))
             labels.append(query.room_categories[room])
-            blocked.append(bool(candidate.objects) and labels[-1].lower() in self.texts.no_room)
+            # A soft room term already weighs `no_room` out; only the hard one ranks it last.
+            blocked.append(bool(candidate.objects) and labels[-1].lower() in self.texts.no_room
+                           and self.room_softness <= 0)
         order = tuple(sorted(range(len(scores)), key=lambda i: (blocked[i], -scores[i], i)))
         return RankOutcome(order=order, rooms=tuple(labels), parse=ParseInfo(status="ok", detail="embedding scores"),
                            llm_calls=model_calls(query))
