@@ -64,6 +64,15 @@ def test_the_knobless_variant_is_the_shipped_backend_and_metrics_hit_their_bound
                                                                           "shuffled"]
 
 
+def test_the_frontier_ablation_ranks_by_the_maps_frontier_cells_only():
+    from lgr_cli.evaluation import bounds
+
+    request = RankRequest(target="toilet", candidates=[
+        RankCandidate(id="v0", objects=["toilet"], frontier_cells=0), RankCandidate(id="v1", frontier_cells=40),
+        RankCandidate(id="v2"), RankCandidate(id="v3", frontier_cells=300), RankCandidate(id="v4", frontier_cells=40)])
+    assert bounds.frontier_order(request) == [3, 1, 4, 0, 2]
+
+
 def test_recording_logs_each_view_request_with_the_oracles_order(tmp_path, monkeypatch):
     """One real in-process episode, two viewpoints, on the shuffled ranker (no model to load)."""
     monkeypatch.setenv("LGR_SIM_RENDERER", "tiny")

@@ -187,6 +187,25 @@ async def test_fusions_combine_view_sectors_and_list_queries_as_documented():
     assert max(scores["sum"].values()) > 1.0  # the plain sum outgrows a single ranking's scale
 
 
+def test_each_view_carries_the_frontier_cells_in_its_sector():
+    """What the ranker's exploration term reads: the cells of the frontiers whose representative
+    lies in the view's sector, from the robot's own map."""
+    core = MapperCore(MapperConfig(list_query_max_frontiers=0), "robot0", "e1", target="toilet")
+    views, detections = _viewpoint(0, 3.0, 2.0)
+    (request,) = core.integrate(views, detections)
+    cells = [c.frontier_cells for c in request.candidates]
+    frame = core.occupancy.frame
+    expected = [0] * 8
+    for frontier in core.frontiers:
+        x, z = frame.to_world(*frontier.representative)
+        bearing = float(np.degrees(np.arctan2(x - 3.0, z - 2.0)) % 360.0)
+        gaps = [abs((bearing - 45.0 * i + 180.0) % 360.0 - 180.0) for i in range(8)]
+        for i, gap in enumerate(gaps):
+            if gap <= 22.5:
+                expected[i] += len(frontier.cells)
+    assert cells == expected and sum(cells) > 0  # the door leads somewhere unexplored
+
+
 def test_a_view_can_be_described_by_its_near_objects_only():
     views, detections = _viewpoint(0, 3.0, 2.0)
     ranged = detections.model_copy(update={"views": [v.model_copy(update={"detections": [

@@ -8,6 +8,9 @@ ranker does (`process_viewpoint`'s `rank`), so `lgr` and `lgr-fused` run unchang
   instance. A frontier-list candidate (`f{id}`) is worth the geodesic distance from the
   frontier's representative cell to the target's success region.
 - `shuffled`: a seeded random permutation per request (no knowledge at all).
+- `frontier`: no knowledge, no ground truth: the views by the frontier cells the mapper counts in
+  their sector (`RankCandidate.frontier_cells`), most first; what the embedding ranker's
+  exploration term would do without the model (the ablation of its knowledge).
 - `room-oracle`: the real embedding ranker, told the true room type each view looks into (the
   room holding most of the view's depth hits) in place of its own classification.
 
@@ -26,7 +29,7 @@ import numpy as np
 
 from lgr_common.messages.ranking import RankRequest, RankResponse, ParseInfo, reciprocal_rank
 
-RANKERS = ("service", "oracle", "shuffled", "room-oracle")
+RANKERS = ("service", "oracle", "shuffled", "room-oracle", "frontier")
 """`service`: the real ranker (lgr_ranker, the configured backend)."""
 
 VIEW_PREFIX, FRONTIER_PREFIX = "v", "f"
@@ -95,6 +98,11 @@ def oracle_order(request: RankRequest, viewpoint_xz: tuple[float, float], target
             gap = angle_gap(heading, nearest_bearing) if nearest_bearing is not None else 0.0
             keys.append((1, gap, i))
     return [k[2] for k in sorted(keys)]
+
+
+def frontier_order(request: RankRequest) -> list[int]:
+    """Most frontier cells first; ties (and candidates without a count) keep candidate order."""
+    return sorted(range(len(request.candidates)), key=lambda i: (-(request.candidates[i].frontier_cells or 0), i))
 
 
 def shuffled_order(request: RankRequest, seed: int, episode_id: str, viewpoint: int) -> list[int]:

@@ -119,6 +119,8 @@ class InProcessRobot:
             return await self._room_oracle_rank(request)
         if ranker == "shuffled":
             order = bounds.shuffled_order(request, task.seed, task.episode_id, views.viewpoint)
+        elif ranker == "frontier":
+            order = bounds.frontier_order(request)
         else:
             order = self._oracle_order(request, task, (views.pose.x, views.pose.z))
         return bounds.respond(request, order, ranker)

@@ -9,11 +9,17 @@
    December 2026 `rooms.toml` described each room with objects, four of the six default targets
    among them: a hand-written answer key, measured against the model-only texts in the README).
 2. **Rank.** A view's score for the target is
-   `room_weight · cos(target, room) + (1 - room_weight) · max_o cos(target, object)`:
+   `room_weight · cos(target, room) + (1 - room_weight) · max_o cos(target, object)
+   + frontier_weight · min(1, frontier_cells / 200)`:
    how well its room suits the target (the paper's step 2), plus whether anything it shows
    resembles the target (a view that shows the target itself scores highest). Views of a
    `no_room` category (`wall`: the view is blocked) rank after all views into a room. Scores are
    rounded to 1e-6 and ties go to the earlier candidate, so float noise cannot reorder them.
+   With `room_softness` > 0 (the default) `cos(target, room)` is the expectation over
+   P(room | view) = softmax(room scores / room_softness) rather than the best room's, and no
+   view is ranked as blocked. The last term is the only one not from the model: the mapper's
+   count of frontier cells in the candidate's direction (the robot's own map), a prior for
+   directions that lead to unexplored space; a request without it adds nothing.
 3. **A view with no detection is no evidence of a wall.** Detectors miss what is far or small
    (recall falls to a third at 4-5 m), so an empty view is as often an open door or a
    corridor into unseen rooms as a blank wall, and the room behind it is unknown. Its room term
