@@ -24,7 +24,7 @@ Means are over requests; the interval of each variant's difference in `rho` from
 variant is a paired bootstrap over episodes (requests of one episode are not independent).
 
 Variants: `shipped` (the order the logged ranker answered), `shuffled` (chance: a seeded random
-order, averaged over 20 draws), `oracle-room` (diagnosis: the embedding ranker told each
+order, averaged over 20 draws), `frontier` (no knowledge: most frontier cells first), `oracle-room` (diagnosis: the embedding ranker told each
 view's true room), and `embedding[:KEY=VALUE,...]`, the embedding backend's two steps with
 the knobs of `Knobs` (no knob: the shipped backend, which must give `shipped`'s order when the
 log was made with it). The variants only see what the mapper could put into a query: the
@@ -416,6 +416,12 @@ def build_variant(spec: str, scorer: Callable[[], EmbeddingScorer]) -> Variant:
             rng = np.random.default_rng([zlib.crc32(record["episode"].encode()), record["viewpoint"]])
             return [[int(i) for i in rng.permutation(n)] for _ in range(20)]
         return shuffled
+    if name == "frontier":  # the knowledge-free ablation (bounds.frontier_order)
+        def frontier(record):
+            cells = [v.get("frontier_cells") if v.get("frontier_cells") is not None
+                     else sum(f["size"] for f in v["frontiers"]) for v in record["views"]]
+            return [sorted(range(len(cells)), key=lambda i: (-cells[i], i))]
+        return frontier
     if name in ("embedding", "oracle-room"):
         knobs = Knobs.parse(rest)
 
@@ -423,7 +429,7 @@ def build_variant(spec: str, scorer: Callable[[], EmbeddingScorer]) -> Variant:
             given = [v.get("true_room") for v in record["views"]] if name == "oracle-room" else None
             return [order_of(scorer().scores(record, knobs, given))]
         return embedding
-    raise ValueError(f"unknown variant {spec!r}: shipped, shuffled, embedding[:k=v,...], oracle-room[:k=v,...]")
+    raise ValueError(f"unknown variant {spec!r}: shipped, shuffled, frontier, embedding[:k=v,...], oracle-room[:k=v,...]")
 
 
 def load(path: Path) -> list[dict]:
