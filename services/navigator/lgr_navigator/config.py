@@ -20,10 +20,11 @@ class NavigatorConfig:
     target_margin_m: float = 0.25
     """Goal cells lie within success_distance - margin of a detected target's estimated
     position, so that noise in that estimate still leaves the robot inside the success region."""
-    target_min_detections: int = 1
+    target_min_detections: int = 2
     """Detections fused into an object before the robot believes it is the target and stops
-    there; a target with fewer is verified first (`verify_distances_m`). 1 (off) is the default:
-    on the tuning houses verification cost as much SPL as it saved (README, what we learned)."""
+    there; a target with fewer is verified first (`verify_distances_m`). 2 since issue 13: on the
+    tuning set (28 paired episodes) it cut false targets 6 -> 2 for `random` (+0.042 SPL) and cost
+    `lgr-fused` -0.009 (README); 1 turns verification off."""
     verify_distances_m: tuple[float, ...] = (2.0, 1.2)
     """An unconfirmed target is looked at again from these distances in turn (a viewpoint on the
     way to it); seen again, it is confirmed; missed from every one, it is dismissed as a false
