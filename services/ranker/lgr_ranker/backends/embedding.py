@@ -9,11 +9,17 @@
    December 2026 `rooms.toml` described each room with objects, four of the six default targets
    among them: a hand-written answer key, measured against the model-only texts in the README).
 2. **Rank.** A view's score for the target is
-   `room_weight · cos(target, room) + (1 - room_weight) · max_o cos(target, object)`:
+   `room_weight · cos(target, room) + (1 - room_weight) · max_o cos(target, object)
+   + frontier_weight · min(1, frontier_cells / 200)`:
    how well its room suits the target (the paper's step 2), plus whether anything it shows
    resembles the target (a view that shows the target itself scores highest). Views of a
    `no_room` category (`wall`: the view is blocked) rank after all views into a room. Scores are
    rounded to 1e-6 and ties go to the earlier candidate, so float noise cannot reorder them.
+   With `room_softness` > 0 (the default) `cos(target, room)` is the expectation over
+   P(room | view) = softmax(room scores / room_softness) rather than the best room's, and no
+   view is ranked as blocked. The last term is the only one not from the model: the mapper's
+   count of frontier cells in the candidate's direction (the robot's own map), a prior for
+   directions that lead to unexplored space; a request without it adds nothing.
 3. **A view with no detection is no evidence of a wall.** Detectors miss what is far or small
    (recall falls to a third at 4-5 m), so an empty view is as often an open door or a
    corridor into unseen rooms as a blank wall, and the room behind it is unknown. Its room term
@@ -122,15 +128,23 @@ def load_minilm(device: str = "cpu", threads: int = 1) -> Encode:
     return encode
 
 
+FULL_FRONTIER_CELLS = 200
+"""Frontier cells (0.05 m each: 10 m of frontier) at which the exploration term saturates."""
+
+
 class EmbeddingBackend(LocalModelBackend[Encode]):
     def __init__(self, load: Callable[[], Encode], texts: RoomTexts, *, model: str = "all-MiniLM-L6-v2",
-                 room_weight: float = 0.7, room_temperature: float = 0.1, max_texts: int = 50_000) -> None:
+                 room_weight: float = 0.5, room_temperature: float = 0.1, room_softness: float = 0.05,
+                 frontier_weight: float = 0.5, max_texts: int = 50_000) -> None:
         self.name = f"embedding:{model}"
         self.fingerprint = hashlib.sha256(
-            f"{model}|{texts.digest}|{room_weight!r}|{room_temperature!r}".encode()).hexdigest()[:16]
+            f"{model}|{texts.digest}|{room_weight!r}|{room_temperature!r}|{room_softness!r}|{frontier_weight!r}"
+            .encode()).hexdigest()[:16]
         self.texts = texts
         self.room_weight = room_weight
         self.room_temperature = room_temperature
+        self.room_softness = room_softness
+        self.frontier_weight = frontier_weight
         # One thread: torch work never runs on the event loop, and never two encodes at once.
         super().__init__(load, "ranker-embedding")
         self._vectors: OrderedDict[str, np.ndarray] = OrderedDict()
@@ -139,7 +153,8 @@ class EmbeddingBackend(LocalModelBackend[Encode]):
     @classmethod
     def from_config(cls, config: RankerConfig) -> EmbeddingBackend:
         return cls(lambda: load_minilm(config.device, config.torch_threads), RoomTexts.load(config.rooms_file),
-                   model=config.model, room_weight=config.room_weight, room_temperature=config.room_temperature)
+                   model=config.model, room_weight=config.room_weight, room_temperature=config.room_temperature,
+                   room_softness=config.room_softness, frontier_weight=config.frontier_weight)
 
     # The synchronous core (runs on the backend's thread).
 
@@ -181,19 +196,43 @@ class EmbeddingBackend(LocalModelBackend[Encode]):
         top = float(values.max())
         return top + t * float(np.log(np.mean(np.exp((values - top) / t))))
 
+    def room_affinity(self, room_scores: np.ndarray, target_room: np.ndarray, categories: tuple[str, ...]) -> float:
+        """Step 2's room term for a view with objects: the target's affinity to the view's best
+        room (`room_softness` 0), else its expectation under P(room | view) = softmax(room
+        scores / softness) over the rooms (`no_room` ones left out)."""
+        if self.room_softness <= 0:
+            return float(target_room[int(np.argmax(room_scores))])
+        rooms = [i for i, name in enumerate(categories) if name.lower() not in self.texts.no_room] or list(
+            range(len(categories)))
+        z = room_scores[rooms] / self.room_softness
+        p = np.exp(z - z.max())
+        return float(p @ target_room[rooms] / p.sum())
+
+    def exploration(self, frontier_cells: int | None) -> float:
+        """The exploration term: how much unexplored space the robot's map puts in the
+        candidate's direction, saturating at `FULL_FRONTIER_CELLS` (0 when not given)."""
+        if frontier_cells is None:
+            return 0.0
+        return self.frontier_weight * min(1.0, frontier_cells / FULL_FRONTIER_CELLS)
+
     def rank_sync(self, query: Query) -> RankOutcome:
         rooms = self.room_matrix(query.room_categories)
         target = self.vector(self.texts.target.format(target=query.target))
         target_room = rooms @ target
         scores, labels, blocked = [], [], []
         for candidate in query.candidates:
-            room = int(np.argmax(self.room_scores(candidate.objects, rooms)))
+            room_scores = self.room_scores(candidate.objects, rooms)
+            room = int(np.argmax(room_scores))
             seen = float(np.max(self.object_matrix(candidate.objects) @ target))
-            affinity = float(target_room[room]) if candidate.objects else self.unknown_room_affinity(
-                target_room, query.room_categories)
-            scores.append(round(self.room_weight * affinity + (1 - self.room_weight) * seen, 6))
+            affinity = self.room_affinity(room_scores, target_room, query.room_categories) if candidate.objects \
+                else self.unknown_room_affinity(target_room, query.room_categories)
+            score = self.room_weight * affinity + (1 - self.room_weight) * seen + self.exploration(
+                candidate.frontier_cells)
+            scores.append(round(score, 6))
             labels.append(query.room_categories[room])
-            blocked.append(bool(candidate.objects) and labels[-1].lower() in self.texts.no_room)
+            # A soft room term already weighs `no_room` out; only the hard one ranks it last.
+            blocked.append(bool(candidate.objects) and labels[-1].lower() in self.texts.no_room
+                           and self.room_softness <= 0)
         order = tuple(sorted(range(len(scores)), key=lambda i: (blocked[i], -scores[i], i)))
         return RankOutcome(order=order, rooms=tuple(labels), parse=ParseInfo(status="ok", detail="embedding scores"),
                            llm_calls=model_calls(query))
