@@ -59,7 +59,7 @@ def test_eval_checks_every_in_process_service(tmp_path):
 
 
 @pytest.mark.parametrize("args, variable, value, accepted", [
-    (["perception"], "LGR_PERCEPTION_NOISE", "sloppy", "default, perfect"),
+    (["perception"], "LGR_PERCEPTION_NOISE", "sloppy", "default, learned, perfect"),
     (["navigator"], "LGR_NAVIGATOR_FUSED_WEIGHT", "linear", "'exp' or 'inverse'"),
     (["simulator"], "LGR_SIM_RENDERER", "vulkan", "'auto', 'egl' or 'tiny'"),
     (["ranker", "worker"], "LGR_RANKER_BACKEND", "gpt", "'embedding', 'openai', 'gemini' or 'llm'"),

@@ -164,11 +164,15 @@ def test_dockerfiles_are_slim_non_root_and_install_only_their_service():
 
 
 @pytest.mark.parametrize("dockerfile", ["services/mapper/Dockerfile", "services/navigator/Dockerfile",
-                                        "services/perception/Dockerfile", "services/simulator/Dockerfile"])
-def test_only_the_ranker_image_carries_torch(dockerfile):
+                                        "services/simulator/Dockerfile"])
+def test_only_the_model_images_carry_torch(dockerfile):
+    """torch is in the ranker's image (embedding and llm backends) and the perception's (the
+    `learned` detector), installed there as the CPU build; nowhere else."""
     requirements = image_requirements(PACKAGES[dockerfile][0])
     assert "torch" not in requirements and "lgr-ranker" not in requirements
-    assert "torch" in image_requirements("lgr-ranker")
+    assert "torch" in image_requirements("lgr-ranker") and "torch" in image_requirements("lgr-perception")
+    assert "lgr-ranker" not in image_requirements("lgr-perception")
+    assert "whl/cpu" in (REPO / "services/perception/Dockerfile").read_text()
 
 
 def test_host_ports_do_not_clash_and_workers_can_scale():
