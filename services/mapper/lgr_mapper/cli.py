@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import argparse
 import functools
-import ipaddress
 
+from lgr_common.asgi import is_loopback
 from lgr_common.errors import SettingError
 from lgr_common.service import serve
 
@@ -24,16 +24,8 @@ def main(argv: list[str] | None = None) -> None:
     settings = MapperSettings.load()
     host = args.host or settings.mapper_http_host
     if (args.port is not None or settings.mapper_http_port is not None) and settings.mapper_http_token is None \
-            and not _loopback(host):
+            and not is_loopback(host):
         raise SettingError("LGR_MAPPER_HTTP_TOKEN", f"serving MRID's API on {host} (beyond this machine) requires a "
                                                     "bearer token")
     serve("mapper", settings, functools.partial(service_main, http_host=args.host, http_port=args.port), __version__)
 
-
-def _loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False

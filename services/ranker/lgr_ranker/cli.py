@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import argparse
 import functools
-import ipaddress
 
+from lgr_common.asgi import is_loopback
 from lgr_common.errors import SettingError
 from lgr_common.service import serve
 from lgr_common.settings import LOCAL_RANKER_PORT
@@ -30,18 +30,10 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     settings = RankerSettings.load()
     if args.role == "api":
-        if settings.ranker_auth_token is None and not _loopback(args.host):
+        if settings.ranker_auth_token is None and not is_loopback(args.host):
             raise SettingError("LGR_RANKER_AUTH_TOKEN", f"serving on {args.host} (beyond this machine) requires a "
                                                         "bearer token; `lgr certs` makes one (secrets/ranker.env)")
         serve("ranker", settings, functools.partial(api_main, host=args.host, port=args.port), __version__)
     else:
         serve("ranker-worker", settings, worker_main, __version__)
 
-
-def _loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
