@@ -20,7 +20,7 @@ BUILTINS: dict[str, tuple[str, str]] = {
     "perception eval": ("lgr_cli.evaluation.perception:main", "detection quality against the simulator's ground truth"),
     "perception dataset": ("lgr_cli.evaluation.perception_dataset:main",
                            "rendered views with masks and labels (tuning and generated houses) for training"),
-    "perception train": ("lgr_perception.learned.training:main", "train the `learned` detector on a dataset"),
+    "perception train": ("lgr_perception.learned.cli:main", "train the `learned` detector on a dataset"),
     "record": ("lgr_cli.bag:record_main", "record the bus into an MCAP file (Foxglove opens it)"),
     "replay": ("lgr_cli.bag:replay_main", "publish an MCAP recording again, at its pace or as fast as possible"),
     "contact-sheet": ("lgr_cli.evaluation.contact_sheet:main", "a PNG per viewpoint of a recording: 8 views, detections, ranking"),

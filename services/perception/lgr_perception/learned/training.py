@@ -19,12 +19,11 @@ still separate, float32) with the class list, architecture and training record.
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import math
-import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -107,19 +106,13 @@ def evaluate(model: SegmentationNet, data: Dataset, batch_size: int = 16) -> dic
             "mean_iou": round(float(iou.mean()) if len(iou) else 0.0, 4)}
 
 
-def _progress(step: int, total: int, loss: float, started: float, epoch: int) -> None:
-    done = step / max(total, 1)
-    elapsed = time.perf_counter() - started
-    eta = elapsed / max(done, 1e-9) * (1 - done) if done else float("nan")
-    bar = "#" * int(30 * done) + "-" * (30 - int(30 * done))
-    print(f"\r[{bar}] {step}/{total} epoch {epoch} loss {loss:.3f} {elapsed:.0f}s eta {eta:.0f}s",
-          end="", file=sys.stderr, flush=True)
-
-
 def train(data_dir: Path, out: Path, epochs: int, seed: int, batch_size: int = 16, lr: float = 3e-3,
           validation: list[str] | None = None, resume: bool = False, checkpoint_every: int = 100,
-          threads: int = 1, arch: Architecture | None = None, max_steps: int | None = None) -> dict:
-    """Train and write `out`; returns the training record. `max_steps` stops early (tests)."""
+          threads: int = 1, arch: Architecture | None = None, max_steps: int | None = None,
+          progress: Callable[[int, int, float, float, int], None] | None = None) -> dict:
+    """Train and write `out`; returns the training record. `max_steps` stops early (tests);
+    `progress(step, total, smoothed loss, start time, epoch)` is called after every step (the
+    command's progress bar). Resuming and each epoch's record are logged."""
     torch.set_num_threads(threads)
     torch.manual_seed(seed)
     torch.use_deterministic_algorithms(True, warn_only=True)
@@ -151,7 +144,7 @@ def train(data_dir: Path, out: Path, epochs: int, seed: int, batch_size: int = 1
         schedule.load_state_dict(state["schedule"])
         step, history, seconds = state["step"], state["history"], state["seconds"]
         torch.set_rng_state(state["torch_rng"])
-        print(f"resumed at step {step}/{total}", file=sys.stderr)
+        log.info("resumed at step %d/%d", step, total)
     config = {"epochs": epochs, "seed": seed, "batch": batch_size, "lr": lr, "validation": held}
 
     def save_checkpoint() -> None:
@@ -178,18 +171,18 @@ def train(data_dir: Path, out: Path, epochs: int, seed: int, batch_size: int = 1
         step += 1
         value = float(loss.detach())
         loss_value = 0.9 * loss_value + 0.1 * value if math.isfinite(loss_value) else value
-        _progress(step, total, loss_value, started - seconds, epoch)
+        if progress is not None:
+            progress(step, total, loss_value, started - seconds, epoch)
         if step % steps_per_epoch == 0 or step == total:
             record = {"epoch": epoch + 1, "step": step, "loss": round(loss_value, 4),
                       "seconds": round(seconds + time.perf_counter() - started, 1)}
             if val_set is not None and len(val_set):
                 record["validation"] = evaluate(model, val_set)
             history.append(record)
-            print(f"\n{json.dumps(record)}", file=sys.stderr, flush=True)
+            log.info("epoch %s", json.dumps(record))
             save_checkpoint()
         elif step % checkpoint_every == 0:
             save_checkpoint()
-    print(file=sys.stderr)
     if max_steps is not None and step < total:
         save_checkpoint()
     elapsed = seconds + time.perf_counter() - started
@@ -207,33 +200,3 @@ def save_weights(model: SegmentationNet, out: Path, record: dict) -> None:
     torch.save({"format": WEIGHTS_FORMAT, "classes": list(CLASSES), "architecture": model.arch.to_dict(),
                 "state_dict": model.state_dict(), "training": json.dumps(record)}, tmp)
     tmp.replace(out)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="lgr perception train", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--data", type=Path, required=True, help="a directory of `lgr perception dataset`")
-    parser.add_argument("--out", type=Path, required=True, help="the weights file to write")
-    parser.add_argument("--epochs", type=int, default=8)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--batch", type=int, default=16)
-    parser.add_argument("--lr", type=float, default=3e-3)
-    parser.add_argument("--validation", nargs="*", default=None, help="house ids held out (default: the last two)")
-    parser.add_argument("--threads", type=int, default=1,
-                        help="torch threads (default 1: on the shared 2-core machine 2 threads ran 2.5x slower)")
-    parser.add_argument("--checkpoint-every", type=int, default=100, help="steps between checkpoints")
-    parser.add_argument("--resume", action="store_true", help="continue from FILE.ckpt")
-    parser.add_argument("--max-steps", type=int, default=None, help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    if args.epochs < 1 or args.batch < 1 or args.seed < 0 or args.threads < 1 or not args.lr > 0:
-        parser.error("--epochs, --batch and --threads must be >= 1, --seed >= 0, --lr > 0")
-    if not (args.data / "manifest.json").is_file():
-        parser.error(f"--data {args.data}: no manifest.json (make one with `lgr perception dataset`)")
-    try:
-        record = train(args.data, args.out, args.epochs, args.seed, args.batch, args.lr, args.validation,
-                       args.resume, args.checkpoint_every, args.threads, max_steps=args.max_steps)
-    except ValueError as exc:
-        print(f"lgr perception train: {exc}", file=sys.stderr)
-        return 1
-    print(json.dumps({k: v for k, v in record.items() if k != "history"} | {"last": record["history"][-1:]}))
-    return 0

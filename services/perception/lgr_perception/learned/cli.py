@@ -1,0 +1,62 @@
+"""`lgr perception train`: the command around `lgr_perception.learned.training.train` (see that
+module for the loss, the augmentation, the checkpoints and `--resume`).
+
+    lgr perception train --data DIR --out FILE --epochs E --seed S [--resume] [--batch 16] [--lr 3e-3]
+
+A progress bar and the epoch records on stderr; the training record (without its history) as one
+JSON line on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+from lgr_perception.learned.training import train
+
+
+def _progress(step: int, total: int, loss: float, started: float, epoch: int) -> None:
+    done = step / max(total, 1)
+    elapsed = time.perf_counter() - started
+    eta = elapsed / max(done, 1e-9) * (1 - done) if done else float("nan")
+    bar = "#" * int(30 * done) + "-" * (30 - int(30 * done))
+    print(f"\r[{bar}] {step}/{total} epoch {epoch} loss {loss:.3f} {elapsed:.0f}s eta {eta:.0f}s",
+          end="", file=sys.stderr, flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="lgr perception train", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", type=Path, required=True, help="a directory of `lgr perception dataset`")
+    parser.add_argument("--out", type=Path, required=True, help="the weights file to write")
+    parser.add_argument("--epochs", type=int, default=8)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--lr", type=float, default=3e-3)
+    parser.add_argument("--validation", nargs="*", default=None, help="house ids held out (default: the last two)")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch threads (default 1: on the shared 2-core machine 2 threads ran 2.5x slower)")
+    parser.add_argument("--checkpoint-every", type=int, default=100, help="steps between checkpoints")
+    parser.add_argument("--resume", action="store_true", help="continue from FILE.ckpt")
+    parser.add_argument("--max-steps", type=int, default=None, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.epochs < 1 or args.batch < 1 or args.seed < 0 or args.threads < 1 or not args.lr > 0:
+        parser.error("--epochs, --batch and --threads must be >= 1, --seed >= 0, --lr > 0")
+    if not (args.data / "manifest.json").is_file():
+        parser.error(f"--data {args.data}: no manifest.json (make one with `lgr perception dataset`)")
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="\n%(message)s")
+    try:
+        record = train(args.data, args.out, args.epochs, args.seed, args.batch, args.lr, args.validation,
+                       args.resume, args.checkpoint_every, args.threads, max_steps=args.max_steps,
+                       progress=_progress)
+    except ValueError as exc:
+        print(f"lgr perception train: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        print(file=sys.stderr)  # ends the progress bar's line
+    print(json.dumps({k: v for k, v in record.items() if k != "history"} | {"last": record["history"][-1:]}))
+    return 0
