@@ -93,3 +93,28 @@ def test_recording_logs_each_view_request_with_the_oracles_order(tmp_path, monke
             assert set(view["objects"]) <= {d["label"] for d in view["detections"]}
     rows = rq.score(lines, ["shipped", "shuffled"], boot=20)
     assert [r["requests"] for r in rows] == [2, 2]
+
+
+def test_the_controls_swap_the_target_and_keep_only_the_requests_that_steer():
+    from lgr_ranker.backends.embedding import EmbeddingBackend, RoomTexts
+
+    scorer = rq.EmbeddingScorer(EmbeddingBackend(lambda: _encode, RoomTexts.load()))
+    views = [["sofa"], ["bed"], ["sink", "towel"], ["toilet"]]
+    seen = _record(views, oracle=[3, 2, 1, 0])
+    unseen = {**_record([["sofa"], ["chair"], ["sink"], []], oracle=[2, 1, 0, 3]), "episode": "e1", "target": "bed"}
+    unseen["objects"] = [{"label": "chair", "xz": [1.0, 1.0], "count": 1}]
+    on_map = {**_record([["sofa"], [], [], []], oracle=[0, 1, 2, 3]), "episode": "e2"}
+    on_map["objects"] = [{"label": "Toilet", "xz": [2.0, 0.0], "count": 1}]
+    assert [rq.target_known(r) for r in (seen, unseen, on_map)] == [True, False, True]
+
+    rows = rq.score([seen, unseen, on_map], ["embedding", "embedding:target=other"], scorer_factory=lambda: scorer,
+                    boot=20, requests="unseen")
+    assert [r["requests"] for r in rows] == [1, 1]
+    # The control ranks for the next other target of the logs: bed -> toilet, toilet -> bed (wraps round).
+    assert scorer.targets == ["bed", "toilet"]
+    assert scorer.target_of(unseen, rq.Knobs(target="other")) == "toilet"
+    assert scorer.target_of(seen, rq.Knobs(target="other")) == "bed"
+    assert scorer.scores(seen, rq.Knobs(target="other")) == scorer.scores({**seen, "target": "bed"}, rq.Knobs())
+    assert scorer.scores(seen, rq.Knobs(target="other")) != scorer.scores(seen, rq.Knobs())
+    with pytest.raises(ValueError, match="own or other"):
+        scorer.target_of(seen, rq.Knobs.parse("target=mine"))

@@ -28,7 +28,14 @@ order, averaged over 20 draws), `frontier` (no knowledge: most frontier cells fi
 view's true room), and `embedding[:KEY=VALUE,...]`, the embedding backend's two steps with
 the knobs of `Knobs` (no knob: the shipped backend, which must give `shipped`'s order when the
 log was made with it). The variants only see what the mapper could put into a query: the
-robot's detections, its depth and its map. Evaluation only: this module reads ground truth
+robot's detections, its depth and its map.
+
+Two controls keep a measure honest about *knowledge*. `embedding:...,target=other` scores the
+same variant for another target of the logs: what a variant gains over its own control is what
+it knows about the request's target; what the control keeps is knowledge-free. `--requests
+unseen` keeps the requests in which the target is in no view and not on the map: with a target
+in sight the navigator drives to it whatever the ranking says, so only these rankings steer the
+robot (issue 13: the embedding ranker's whole lead over its control lies in the other ones). Evaluation only: this module reads ground truth
 when recording, so no service may import it.
 """
 
@@ -260,6 +267,10 @@ class Knobs:
     """> 0: objects within this many metres of the robot are left out (they show the room it stands in)."""
     seen: float = 1.0
     """Scales the object term ((1 - w) x max cos(target, object))."""
+    target: str = "own"
+    """`other`: the control: each request's target is replaced by the next other target of the
+    scored logs (alphabetically), so what a variant gains over it is what it knows about *this*
+    target; what it keeps is knowledge-free (e.g. "views with objects first")."""
 
     @classmethod
     def parse(cls, text: str) -> Knobs:
@@ -284,6 +295,21 @@ class EmbeddingScorer:
 
             backend = EmbeddingBackend.from_config(RankerConfig.from_settings(RankerSettings()))
         self.backend = backend
+        self.targets: list[str] = []
+        """The distinct targets of the scored logs (`score` sets them; `Knobs.target=other`)."""
+
+    def target_of(self, record: dict, knobs: Knobs) -> str:
+        from lgr_ranker.query import normalise_label
+
+        own = normalise_label(record["target"])
+        if knobs.target == "own":
+            return own
+        if knobs.target != "other":
+            raise ValueError(f"knob target must be own or other, not {knobs.target!r}")
+        others = sorted(set(self.targets) - {own})
+        if not others:
+            raise ValueError("target=other needs logs with at least two targets")
+        return next((t for t in others if t > own), others[0])
 
     def objects(self, record: dict, view: dict, knobs: Knobs) -> tuple[str, ...]:
         from lgr_ranker.query import normalise_label
@@ -313,7 +339,7 @@ class EmbeddingScorer:
 
         categories = tuple(record["room_categories"])
         rooms = b.room_matrix(categories)
-        target = b.vector(b.texts.target.format(target=normalise_label(record["target"])))
+        target = b.vector(b.texts.target.format(target=self.target_of(record, knobs)))
         target_room = rooms @ target
         allowed = [i for i, n in enumerate(categories) if n.lower() not in b.texts.no_room]
         out = []
@@ -399,6 +425,21 @@ def informative(record: dict) -> bool:
     return any(v is not None for v in record["oracle_distance"].values())
 
 
+def target_known(record: dict) -> bool:
+    """The target is among some view's objects or the map's remembered objects. The navigator
+    then drives to it (to confirm it) whatever the ranking says, so only the other requests
+    (`unseen`) are ones whose ranking steers the robot."""
+    from lgr_ranker.query import normalise_label
+
+    target = normalise_label(record["target"])
+    return (any(target in {normalise_label(o) for o in v["objects"]} for v in record["views"])
+            or any(normalise_label(o["label"]) == target for o in record["objects"]))
+
+
+REQUESTS = {"all": lambda r: True, "unseen": lambda r: not target_known(r), "seen": target_known}
+"""Which logged requests `score` keeps (`--requests`)."""
+
+
 Variant = Callable[[dict], list[list[int]]]
 """A logged request -> one or more orders (several: averaged, e.g. random draws)."""
 
@@ -437,17 +478,22 @@ def load(path: Path) -> list[dict]:
 
 
 def score(records: list[dict], specs: list[str], only_informative: bool = False, boot: int = 1000,
-          seed: int = 0, truth: str = "oracle", scorer_factory: Callable[[], EmbeddingScorer] | None = None) -> list[dict]:
+          seed: int = 0, truth: str = "oracle", scorer_factory: Callable[[], EmbeddingScorer] | None = None,
+          requests: str = "all") -> list[dict]:
     """One row per variant: mean metrics over requests, and the paired bootstrap interval (over
-    episodes) of its mean `rho` minus the first variant's."""
+    episodes) of its mean `rho` minus the first variant's. `requests`: a key of `REQUESTS`."""
+    from lgr_ranker.query import normalise_label
+
     cache: list[EmbeddingScorer] = []
+    targets = sorted({normalise_label(r["target"]) for r in records})
 
     def scorer() -> EmbeddingScorer:
         if not cache:
             cache.append(scorer_factory() if scorer_factory is not None else EmbeddingScorer())
+            cache[0].targets = targets
         return cache[0]
 
-    chosen = [r for r in records if informative(r)] if only_informative else records
+    chosen = [r for r in records if (informative(r) or not only_informative) and REQUESTS[requests](r)]
     per_variant = []
     for spec in specs:
         variant = build_variant(spec, scorer)
@@ -510,6 +556,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     sco.add_argument("--informative", action="store_true",
                      help="only requests where the oracle sees a reachable target in some view's sector")
     sco.add_argument("--truth", choices=TRUTHS, default="oracle", help="what the variants are compared with")
+    sco.add_argument("--requests", choices=sorted(REQUESTS), default="all",
+                     help="unseen: only requests with the target in no view and not on the map (the ones whose "
+                          "ranking steers the robot: with a target on the map the navigator drives to it)")
     sco.add_argument("--json", type=Path, default=None, help="also write the rows here")
     args = parser.parse_args(argv)
     if args.command == "record":
@@ -537,7 +586,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{count} requests logged to {args.out}")
         return 0
     records = [r for path in args.logs for r in load(path)]
-    rows = score(records, [v.strip() for v in _split(args.variants)], args.informative, truth=args.truth)
+    rows = score(records, [v.strip() for v in _split(args.variants)], args.informative, truth=args.truth,
+                 requests=args.requests)
     print(table(rows))
     if args.json is not None:
         args.json.write_text(json.dumps(rows, indent=1))
