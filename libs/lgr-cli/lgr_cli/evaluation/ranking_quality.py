@@ -35,7 +35,9 @@ same variant for another target of the logs: what a variant gains over its own c
 it knows about the request's target; what the control keeps is knowledge-free. `--requests
 unseen` keeps the requests in which the target is in no view and not on the map: with a target
 in sight the navigator drives to it whatever the ranking says, so only these rankings steer the
-robot (issue 13: the embedding ranker's whole lead over its control lies in the other ones). Evaluation only: this module reads ground truth
+robot (issue 13: the embedding ranker's whole lead over its control lies in the other ones).
+
+Evaluation only: this module reads ground truth
 when recording, so no service may import it.
 """
 
