@@ -80,6 +80,7 @@ from lgr_common.messages import (
     ViewsMessage,
 )
 from lgr_common.messages.base import Message
+from lgr_common.robot import ROBOT
 
 log = logging.getLogger(__name__)
 
@@ -87,7 +88,7 @@ APPLICATION_ID = "lgr"
 TIMELINE = "viewpoint"
 SIM_TIME = "sim_time"
 DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT = 9876, 9090
-ROBOT_RADIUS_M = 0.18
+ROBOT_RADIUS_M = ROBOT.radius_m
 
 # The colours of the PNG pictures (`lgr_cli.evaluation.pictures`): unknown grey, free white, occupied dark.
 # RGBA: the viewer draws an RGB GridMap black.

@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal
 
 from lgr_common.messages import PAPER_ROOM_CATEGORIES
+from lgr_common.robot import ROBOT
 
 Aggregation = Literal["max", "mean", "sum"]
 AGGREGATIONS: tuple[str, ...] = ("max", "mean", "sum")
@@ -39,7 +40,7 @@ class MapperConfig:
     """A cell is free when its log-odds is at most this; between the thresholds it is unknown."""
     grow_margin_m: float = 2.0
     """When the grid must grow it grows by this much beyond what is needed, so it rarely grows."""
-    robot_radius_m: float = 0.18
+    robot_radius_m: float = ROBOT.radius_m
     bump_radius_m: float = 0.05
     """Cells within this radius of a bumper contact are marked occupied for the whole episode."""
     # -- frontiers and the frontier list ----------------------------------------------------------

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lgr_common.errors import ContractError, EpisodeError
-from lgr_common.geometry import GridFrame, heading_vector
+from lgr_common.geometry import GridFrame
 from lgr_common.messages import (
     DetectionsMessage,
     EncodedArray,
@@ -37,6 +37,7 @@ from lgr_common.messages import (
     ViewpointRanking,
     ViewsMessage,
 )
+from lgr_common.robot import bumper_contact
 
 from lgr_mapper.config import MapperConfig
 from lgr_mapper.frontier_list import FrontierList, ListUpdate, TrackedFrontier, wants_list_query
@@ -239,12 +240,7 @@ class MapperCore:
         self._check(pose.robot_id, pose.episode_id, "pose")
         self.pose = pose.pose
         if pose.bumped:
-            if pose.contact_xz is not None:
-                contact = pose.contact_xz
-            else:  # straight ahead, just beyond the body
-                dx, dz = heading_vector(pose.pose.yaw_deg)
-                ahead = self.config.robot_radius_m + self.config.bump_radius_m
-                contact = (pose.pose.x + ahead * dx, pose.pose.z + ahead * dz)
+            contact = pose.contact_xz or bumper_contact(pose.pose, self.config.robot_radius_m)
             reach = self.config.bump_radius_m
             self._grow((contact[0] - reach, contact[1] - reach, contact[0] + reach, contact[1] + reach))
             self.occupancy.mark_contact(*contact)

@@ -6,17 +6,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from lgr_common.robot import ROBOT
+
 WeightForm = Literal["exp", "inverse"]
 
 
 @dataclass(frozen=True)
 class NavigatorConfig:
-    # Robot and success (DESIGN §7).
-    robot_radius_m: float = 0.18
+    # Robot and success (DESIGN §7; `lgr_common.robot.ROBOT`).
+    robot_radius_m: float = ROBOT.radius_m
     inflation_margin_m: float = 0.02
     """Kept between the robot's body and mapped obstacles, on top of its radius: map cells are
     coarse and the bumper stops a robot that scrapes a wall."""
-    success_distance_m: float = 1.0
+    success_distance_m: float = ROBOT.success_distance_m
     target_margin_m: float = 0.25
     """Goal cells lie within success_distance - margin of a detected target's estimated
     position, so that noise in that estimate still leaves the robot inside the success region."""

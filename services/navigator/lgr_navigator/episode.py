@@ -41,6 +41,7 @@ from lgr_common.messages import (
     RobotPose,
 )
 from lgr_common.messages.navigation import StopReason
+from lgr_common.robot import bumper_contact
 
 from lgr_navigator.config import NavigatorConfig
 from lgr_navigator.navigator import Navigator, Subgoal, truncate
@@ -229,7 +230,7 @@ async def _drive(episode: _Episode, navigator: Navigator, subgoal: Subgoal, sim:
         if moved is None or not moved.bumped:
             return ""  # cut short by the segment limit or the budget
         episode.bumps += 1
-        contact = moved.contact_xz or _ahead(moved.pose, config.robot_radius_m)
+        contact = moved.contact_xz or bumper_contact(moved.pose, config.robot_radius_m)
         navigator.add_contact(contact)
         replans += 1
         log.info("bumper stop at (%.2f, %.2f); replan #%d", contact[0], contact[1], replans)
@@ -242,12 +243,6 @@ async def _drive(episode: _Episode, navigator: Navigator, subgoal: Subgoal, sim:
         if decision.subgoal is None or episode.budget_left_m() <= 1e-6:
             return ""
         subgoal = decision.subgoal
-
-
-def _ahead(pose: RobotPose, distance_m: float) -> tuple[float, float]:
-    """Where the bumper touches when the simulator does not say: just ahead of the robot."""
-    h = math.radians(pose.yaw_deg)
-    return pose.x + distance_m * math.sin(h), pose.z + distance_m * math.cos(h)
 
 
 async def _report(mapper: MapperPort, episode_id: str, unreachable: list[int], pose: RobotPose) -> None:

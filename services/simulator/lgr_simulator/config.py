@@ -1,13 +1,15 @@
 """The simulator core's configuration: plain frozen dataclasses, no environment reads.
 
 `lgr_simulator.settings.SimulatorSettings` builds one from `LGR_SIM_*` variables; the in-process
-evaluation builds one directly. Defaults are DESIGN §7.
+evaluation builds one directly. Defaults are DESIGN §7: the robot's from `lgr_common.robot.ROBOT`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Literal
+
+from lgr_common.robot import ROBOT
 
 RendererChoice = Literal["auto", "egl", "tiny"]
 
@@ -16,12 +18,12 @@ RendererChoice = Literal["auto", "egl", "tiny"]
 class RenderConfig:
     """The camera: pinhole with square pixels, principal point at the image centre."""
 
-    width: int = 320
-    height: int = 240
-    hfov_deg: float = 45.0
-    depth_min_m: float = 0.1
-    depth_max_m: float = 5.0
-    camera_height_m: float = 0.88
+    width: int = ROBOT.camera_width
+    height: int = ROBOT.camera_height
+    hfov_deg: float = ROBOT.camera_hfov_deg
+    depth_min_m: float = ROBOT.depth_min_m
+    depth_max_m: float = ROBOT.depth_max_m
+    camera_height_m: float = ROBOT.camera_height_m
     pitch_deg: float = 0.0
     """Positive looks up; 0 is the paper's level camera."""
     views: int = 8
@@ -56,14 +58,14 @@ class RenderConfig:
 @dataclass(frozen=True)
 class SimulatorConfig:
     render: RenderConfig = field(default_factory=RenderConfig)
-    robot_radius_m: float = 0.18
-    robot_height_m: float = 1.0
+    robot_radius_m: float = ROBOT.radius_m
+    robot_height_m: float = ROBOT.height_m
     """Objects whose box reaches below this height (and above `min_obstacle_height_m`) block."""
     min_obstacle_height_m: float = 0.05
     """Flat things (a phone on the floor, a rug) are driven over."""
     wall_thickness_m: float = 0.05
     grid_resolution_m: float = 0.05
-    success_distance_m: float = 1.0
+    success_distance_m: float = ROBOT.success_distance_m
     linear_speed_mps: float = 0.5
     """For the simulated clock (`time_s`) only: motion is kinematic."""
     turn_speed_dps: float = 90.0

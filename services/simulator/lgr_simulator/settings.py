@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
+from lgr_common.robot import ROBOT
 from lgr_common.settings import CsvList, LgrSettings
 from pydantic import Field, field_validator
 
@@ -11,12 +12,12 @@ from lgr_simulator.config import RenderConfig, SimulatorConfig
 
 
 class SimulatorSettings(LgrSettings):
-    sim_width: Annotated[int, Field(gt=0, le=4096)] = 320
-    sim_height: Annotated[int, Field(gt=0, le=4096)] = 240
-    sim_hfov_deg: Annotated[float, Field(gt=0, lt=180)] = 45.0
-    sim_depth_min_m: Annotated[float, Field(ge=0)] = 0.1
-    sim_depth_max_m: Annotated[float, Field(gt=0)] = 5.0
-    sim_camera_height_m: Annotated[float, Field(gt=0)] = 0.88
+    sim_width: Annotated[int, Field(gt=0, le=4096)] = ROBOT.camera_width
+    sim_height: Annotated[int, Field(gt=0, le=4096)] = ROBOT.camera_height
+    sim_hfov_deg: Annotated[float, Field(gt=0, lt=180)] = ROBOT.camera_hfov_deg
+    sim_depth_min_m: Annotated[float, Field(ge=0)] = ROBOT.depth_min_m
+    sim_depth_max_m: Annotated[float, Field(gt=0)] = ROBOT.depth_max_m
+    sim_camera_height_m: Annotated[float, Field(gt=0)] = ROBOT.camera_height_m
     sim_pitch_deg: Annotated[float, Field(ge=-89, le=89)] = 0.0
     sim_views: Annotated[int, Field(ge=1, le=32)] = 8
     sim_renderer: Literal["auto", "egl", "tiny"] = "auto"
@@ -25,9 +26,9 @@ class SimulatorSettings(LgrSettings):
     sim_mesh_cache: str = ""
     sim_rgb_noise: Annotated[float, Field(ge=0)] = 0.0
     sim_depth_noise: Annotated[float, Field(ge=0)] = 0.0
-    sim_robot_radius_m: Annotated[float, Field(gt=0)] = 0.18
+    sim_robot_radius_m: Annotated[float, Field(gt=0)] = ROBOT.radius_m
     sim_grid_resolution_m: Annotated[float, Field(gt=0)] = 0.05
-    sim_success_distance_m: Annotated[float, Field(gt=0)] = 1.0
+    sim_success_distance_m: Annotated[float, Field(gt=0)] = ROBOT.success_distance_m
     sim_house_cache: Annotated[int, Field(ge=1)] = 8
     sim_max_robots: Annotated[int, Field(ge=1)] = 64
     """Robots one process serves (each holds a pybullet world)."""
