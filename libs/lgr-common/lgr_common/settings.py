@@ -23,12 +23,16 @@ value is a name from a registry known only at run time (a plugin, a preset) uses
 
 from __future__ import annotations
 
+import dataclasses
 import re
-from collections.abc import Callable, Iterable
+import sys
+import types
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
-from pydantic import AfterValidator, Field, SecretStr, ValidationError, field_validator, model_validator
+from pydantic import AfterValidator, Field, SecretStr, ValidationError, create_model, field_validator, model_validator
 from pydantic_core import PydanticCustomError
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
@@ -211,3 +215,114 @@ def _mentions(message: str, field: str) -> bool:
     is mentioned by `resolution_m must be > 0`)."""
     names = {field, field.partition("_")[2]} - {""}
     return any(re.search(rf"(?<![A-Za-z0-9_]){re.escape(name)}(?![A-Za-z0-9_])", message) for name in names)
+
+
+# -- a core's config as settings, declared once ------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CoreFields:
+    """The fields of one core config dataclass as settings, so that neither a field list nor a
+    default is written twice: each field `name` is the setting `{prefix}{name}` (or `rename`'s
+    name), with the dataclass's own annotation (its bounds included: the cores write them as
+    `Annotated[float, annotated_types.Gt(0)]`, which pydantic checks) and its own default.
+
+    `settings_class(...)` adds them to a settings class; `build(settings)` makes the config from
+    a settings object. Generic rules: a `tuple[str, ...]` field is a comma-separated list in the
+    environment; an optional field (`X | None`) reads an empty variable as None. With
+    `overrides=True` every setting defaults to None ("unset") and `values` leaves unset ones out,
+    so the config's own value (a preset's) stays."""
+
+    config: type
+    prefix: str
+    rename: Mapping[str, str] = field(default_factory=dict)
+    """Field name -> setting name, where the setting's name is not `{prefix}{field}`."""
+    only: tuple[str, ...] | None = None
+    """The fields that are settings (None: every field not in `exclude`)."""
+    exclude: tuple[str, ...] = ()
+    extra: Mapping[str, tuple[Any, ...]] = field(default_factory=dict)
+    """Field name -> more `Annotated` metadata for its setting (a settings-only check: `one_of`)."""
+    overrides: bool = False
+
+    def names(self) -> dict[str, str]:
+        """Field name -> setting name, in the dataclass's order."""
+        chosen = [f.name for f in dataclasses.fields(self.config)
+                  if (self.only is None or f.name in self.only) and f.name not in self.exclude]
+        return {name: self.rename.get(name, f"{self.prefix}{name}") for name in chosen}
+
+    def settings_fields(self) -> dict[str, tuple[Any, Any]]:
+        hints = get_type_hints(self.config, include_extras=True)
+        defaults = {f.name: f for f in dataclasses.fields(self.config)}
+        out: dict[str, tuple[Any, Any]] = {}
+        for name, setting in self.names().items():
+            annotation, spec = hints[name], defaults[name]
+            if _is_str_tuple(annotation):
+                annotation = CsvList
+            if name in self.extra:
+                annotation = Annotated[(annotation, *self.extra[name])]
+            if self.overrides:
+                out[setting] = (annotation | None, None)
+            elif spec.default_factory is not dataclasses.MISSING:
+                factory = spec.default_factory
+                out[setting] = (annotation, Field(default_factory=(lambda f=factory: list(f())) if annotation is CsvList
+                                                  else factory))
+            elif annotation is CsvList:
+                out[setting] = (annotation, Field(default_factory=lambda d=spec.default: list(d)))
+            else:
+                out[setting] = (annotation, spec.default)
+        return out
+
+    def values(self, settings: BaseSettings) -> dict[str, Any]:
+        """The config's keyword arguments from `settings` (lists back to tuples)."""
+        hints = get_type_hints(self.config, include_extras=True)
+        out = {}
+        for name, setting in self.names().items():
+            value = getattr(settings, setting)
+            if self.overrides and value is None:
+                continue
+            out[name] = tuple(value) if isinstance(value, list) and get_origin(_bare(hints[name])) is tuple else value
+        return out
+
+    def build(self, settings: BaseSettings, **more: Any) -> Any:
+        """The config from `settings`; `more` gives the fields the settings do not carry as they are."""
+        return self.config(**self.values(settings), **more)
+
+
+def settings_class(name: str, *cores: CoreFields, base: type[S] = LgrSettings) -> type[S]:  # type: ignore[assignment]
+    """A settings base class with every field of `cores` (see `CoreFields`); subclass it to add
+    the service's own settings and `check()`."""
+    fields_: dict[str, Any] = {}
+    csv: list[str] = []
+    for core in cores:
+        fields_.update(core.settings_fields())
+        hints = get_type_hints(core.config, include_extras=True)
+        csv += [setting for name, setting in core.names().items() if _is_str_tuple(hints[name])]
+    optional = [n for n, (a, _) in fields_.items() if _is_optional(a)]
+    validators: dict[str, Any] = {}
+    if csv:
+        validators["_csv_core"] = field_validator(*csv, mode="before")(lambda cls, v: _split_csv(v))
+    if optional:
+        validators["_empty_core"] = field_validator(*optional, mode="before")(lambda cls, v: None if v == "" else v)
+    module = sys._getframe(1).f_globals.get("__name__", __name__)
+    return create_model(name, __base__=base, __module__=module, __validators__=validators,  # type: ignore[call-overload]
+                        **fields_)
+
+
+def _bare(annotation: Any) -> Any:
+    """`annotation` without `Annotated[...]` and without `| None`."""
+    if get_origin(annotation) is Annotated:
+        return _bare(get_args(annotation)[0])
+    if _is_optional(annotation):
+        return _bare(next(a for a in get_args(annotation) if a is not type(None)))
+    return annotation
+
+
+def _is_optional(annotation: Any) -> bool:
+    if get_origin(annotation) is Annotated:
+        return _is_optional(get_args(annotation)[0])
+    return get_origin(annotation) in (Union, types.UnionType) and type(None) in get_args(annotation)
+
+
+def _is_str_tuple(annotation: Any) -> bool:
+    bare = _bare(annotation)
+    return get_origin(bare) is tuple and get_args(bare) == (str, ...)

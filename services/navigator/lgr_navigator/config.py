@@ -4,8 +4,9 @@ environment; `NavigatorSettings.config()` builds one from `LGR_*` variables)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
 
+from lgr_common.bounds import Ge, Gt, Le
 from lgr_common.robot import ROBOT
 
 WeightForm = Literal["exp", "inverse"]
@@ -14,25 +15,25 @@ WeightForm = Literal["exp", "inverse"]
 @dataclass(frozen=True)
 class NavigatorConfig:
     # Robot and success (DESIGN §7; `lgr_common.robot.ROBOT`).
-    robot_radius_m: float = ROBOT.radius_m
-    inflation_margin_m: float = 0.02
+    robot_radius_m: Annotated[float, Gt(0)] = ROBOT.radius_m
+    inflation_margin_m: Annotated[float, Ge(0)] = 0.02
     """Kept between the robot's body and mapped obstacles, on top of its radius: map cells are
     coarse and the bumper stops a robot that scrapes a wall."""
-    success_distance_m: float = ROBOT.success_distance_m
-    target_margin_m: float = 0.25
+    success_distance_m: Annotated[float, Gt(0)] = ROBOT.success_distance_m
+    target_margin_m: Annotated[float, Ge(0)] = 0.25
     """Goal cells lie within success_distance - margin of a detected target's estimated
     position, so that noise in that estimate still leaves the robot inside the success region."""
-    target_min_detections: int = 2
+    target_min_detections: Annotated[int, Ge(1)] = 2
     """Detections fused into an object before the robot believes it is the target and stops
     there; a target with fewer is verified first (`verify_distances_m`). 2 since issue 13: on the
     tuning set (28 paired episodes) it cut false targets 6 -> 2 for `random` (+0.042 SPL) and cost
     `lgr-fused` -0.009 (README); 1 turns verification off."""
-    verify_distances_m: tuple[float, ...] = (2.0, 1.2)
+    verify_distances_m: tuple[Annotated[float, Gt(0)], ...] = (2.0, 1.2)
     """An unconfirmed target is looked at again from these distances in turn (a viewpoint on the
     way to it); seen again, it is confirmed; missed from every one, it is dismissed as a false
     detection. Closer than the first already: believed at once."""
 
-    lookout_spacing_m: float | None = 2.0
+    lookout_spacing_m: Annotated[float, Gt(0)] | None = 2.0
     """When no frontier is left and the target was not found, look again from the nearest
     reachable place at least this far from every viewpoint so far (None: stop, `no_frontier`).
     A map without frontiers is complete, the search is not: the detector misses far, small and
@@ -40,56 +41,56 @@ class NavigatorConfig:
     look from elsewhere can still find the target. Shared by every policy."""
 
     # Map-based search first (MRID; `map_search.py`), when the episode names a site.
-    memory_min_confidence: float = 0.7
+    memory_min_confidence: Annotated[float, Ge(0), Le(1)] = 0.7
     """Remembered places less confident than this (MRID's sigmoid of the evidence) are not tried."""
-    memory_look_m: float = 2.0
+    memory_look_m: Annotated[float, Gt(0)] = 2.0
     """A remembered place is looked at from this far (a viewpoint on the way to it); not seen
     from there, it is reported absent."""
-    memory_looks: int = 2
+    memory_looks: Annotated[int, Ge(1)] = 2
     """Looks (viewpoints in range and in sight) without detecting the target before a remembered
     place is reported absent."""
-    memory_attempts: int = 2
+    memory_attempts: Annotated[int, Ge(0)] = 2
     """Remembered places tried (nearest first) before searching with LGR."""
-    memory_max_viewpoints: int = 12
+    memory_max_viewpoints: Annotated[int, Ge(1)] = 12
     """Viewpoints spent on one remembered place before it is given up (unreachable so far)."""
 
     # Planning.
-    unknown_cost: float | None = None
+    unknown_cost: Annotated[float, Ge(1)] | None = None
     """Cost per metre of driving through unknown cells (>= 1), or None to treat them as blocked."""
 
     # Subgoal policies (DESIGN §7).
     fused_weight: WeightForm = "exp"
     """Form of w(d) in lgr-fused's S = w(d) * score: `exp` = exp(-d/scale), `inverse` = 1/(1+d/scale)."""
-    fused_scale_m: float = 6.0
-    fused_score_floor: float = 0.05
+    fused_scale_m: Annotated[float, Gt(0)] = 6.0
+    fused_score_floor: Annotated[float, Ge(0)] = 0.05
     """Added to every frontier score before weighting, so a frontier the ranker never scored
     (score 0) is still ordered by distance instead of tying with every other."""
-    lgr_sector_deg: float = 45.0
+    lgr_sector_deg: Annotated[float, Gt(0), Le(360)] = 45.0
     """Width of a ranked view's sector in the `lgr` policy (the views' HFOV in the paper)."""
-    hysteresis: float = 0.25
+    hysteresis: Annotated[float, Ge(0)] = 0.25
     """A scored policy drops its current subgoal only for one whose utility is this much higher
     (relative): stops the robot oscillating between two frontiers of near-equal utility."""
 
     # Driving.
-    goal_tolerance_m: float = 0.3
+    goal_tolerance_m: Annotated[float, Gt(0)] = 0.3
     """A subgoal counts as reached within this distance."""
-    max_segment_m: float | None = 3.0
+    max_segment_m: Annotated[float, Gt(0)] | None = 3.0
     """Drive at most this far towards a subgoal before capturing the next viewpoint (None:
     drive all the way, the paper's behaviour). Looking again every few metres finds the target
     sooner; it raised SPL for every policy on the tuning houses (README)."""
-    max_replans: int = 3
+    max_replans: Annotated[int, Ge(0)] = 3
     """Bumper stops tolerated on the way to one subgoal before it is reported unreachable."""
-    contact_radius_m: float = 0.1
+    contact_radius_m: Annotated[float, Ge(0)] = 0.1
     """Cells within this distance of a bumper contact are marked occupied in the local overlay."""
-    stuck_distance_m: float = 0.05
+    stuck_distance_m: Annotated[float, Ge(0)] = 0.05
     """A viewpoint that moved the robot less than this made no progress."""
-    stuck_viewpoints: int = 3
+    stuck_viewpoints: Annotated[int, Ge(1)] = 3
     """Consecutive viewpoints without progress before the episode ends as `stuck`."""
-    progress_window_m: float = 8.0
+    progress_window_m: Annotated[float, Gt(0)] = 8.0
     """Driving this far towards one subgoal without getting closer ends that subgoal."""
-    oscillation_limit: int = 2
+    oscillation_limit: Annotated[int, Ge(0)] = 2
     """Returns to the subgoal before last (A -> B -> A) tolerated before it is abandoned."""
-    map_retries: int = 2
+    map_retries: Annotated[int, Ge(0)] = 2
     """When a viewpoint's map never comes (the mapper restarted and lost it), capture that
     viewpoint again this many times before the episode ends in an error."""
 

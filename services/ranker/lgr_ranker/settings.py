@@ -13,7 +13,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, SecretStr, field_validator
 
-from lgr_common.settings import LgrSettings
+from lgr_common.bounds import Ge, Gt, Le
+from lgr_common.settings import CoreFields, settings_class
 
 BackendName = Literal["embedding", "openai", "gemini", "llm"]
 PromptStyleName = Literal["paper", "compact"]
@@ -30,55 +31,79 @@ DEFAULT_BASE_URLS: dict[str, str] = {
 }
 
 
-class RankerSettings(LgrSettings):
-    """Every `LGR_RANKER_*` variable (see services/ranker/README.md for the table)."""
+@dataclass(frozen=True)
+class RankerConfig:
+    """What the core needs, as plain values; every field but `model`, `base_url`, `api_key` and
+    `redis_url` is the setting `LGR_RANKER_<FIELD>` with this default and these bounds."""
 
-    ranker_backend: BackendName = "embedding"
+    backend: BackendName = "embedding"
+    model: str = DEFAULT_MODELS["embedding"]
+    base_url: str | None = None
+    api_key: str | None = None
+    prompt_style: PromptStyleName = "paper"
+    prompts_dir: Path | None = None
+    """A folder with `paper.toml` / `compact.toml` replacing the packaged prompt templates."""
+    rooms_file: Path | None = None
+    """A TOML file replacing the embedding backend's packaged room descriptions."""
+    model_path: Path | None = None
+    """`llm` backend: the GGUF model file (written there from the package if missing); None: the
+    user cache (`~/.cache/lgr/gemma-3-270m-q4_k_m.gguf`)."""
+    llm_file: Path | None = None
+    """A TOML file replacing the `llm` backend's packaged templates (`backends/llm.toml`)."""
+    room_weight: Annotated[float, Ge(0), Le(1)] = 0.5
+    """Embedding backend: weight of target-to-room affinity against target-to-object affinity."""
+    room_temperature: Annotated[float, Gt(0), Le(10)] = 0.1
+    """Embedding backend: temperature of the room prior that scores a view with no detection
+    (the soft maximum of the target's room affinities; small = optimistic, large = their mean)."""
+    room_softness: Annotated[float, Ge(0), Le(10)] = 0.05
+    """Embedding backend: temperature of P(room | view) = softmax(room scores / softness), over
+    which a view's room term is the expected target-to-room affinity; 0: the best room only."""
+    frontier_weight: Annotated[float, Ge(0), Le(10)] = 0.5
+    """Embedding backend: weight of the exploration term, min(1, frontier cells / 200) of a
+    candidate that carries `frontier_cells` (0: rank by knowledge alone)."""
+    torch_threads: Annotated[int, Ge(1), Le(64)] = 1
+    device: str = "cpu"
+    timeout_s: Annotated[float, Gt(0)] = 60.0
+    """One HTTP call to the language model."""
+    retries: Annotated[int, Ge(0), Le(10)] = 3
+    backoff_s: Annotated[float, Ge(0)] = 0.5
+    backoff_max_s: Annotated[float, Ge(0)] = 20.0
+    breaker_failures: Annotated[int, Ge(1)] = 5
+    """Consecutive failed calls that open the circuit breaker."""
+    breaker_reset_s: Annotated[float, Gt(0)] = 30.0
+    max_parallel_calls: Annotated[int, Ge(1), Le(64)] = 8
+    max_tokens: Annotated[int, Ge(1), Le(65536)] | None = None
+    """Chat backends: the most tokens one answer may have (`max_tokens` / `maxOutputTokens`);
+    None: the server's default (a base model may otherwise write until its context is full)."""
+    cache_ttl_s: Annotated[float, Gt(0)] = 7 * 24 * 3600.0
+    cache_items: Annotated[int, Ge(1)] = 100_000
+    redis_url: str | None = None
+
+    @classmethod
+    def from_settings(cls, settings: RankerSettings) -> RankerConfig:
+        backend = settings.ranker_backend
+        return CORE.build(
+            settings,
+            model=settings.ranker_model or DEFAULT_MODELS[backend],
+            base_url=(settings.ranker_base_url or DEFAULT_BASE_URLS.get(backend) or None),
+            api_key=settings.ranker_api_key.get_secret_value() if settings.ranker_api_key else None,
+            redis_url=settings.redis_url,
+        )
+
+
+CORE = CoreFields(RankerConfig, prefix="ranker_", exclude=("model", "base_url", "api_key", "redis_url"))
+
+
+class RankerSettings(settings_class("RankerCoreSettings", CORE)):
+    """Every `LGR_RANKER_*` variable (see services/ranker/README.md for the table): the core's
+    (`RankerConfig`) and the service's own below."""
+
     ranker_model: str | None = None
     """None: the backend's default (`DEFAULT_MODELS`)."""
     ranker_base_url: str | None = None
     """The language-model server; None: the provider's public endpoint (`DEFAULT_BASE_URLS`)."""
     ranker_api_key: SecretStr | None = None
     """The provider's key (Bearer for OpenAI-compatible servers, x-goog-api-key for Gemini)."""
-    ranker_prompt_style: PromptStyleName = "paper"
-    ranker_prompts_dir: Path | None = None
-    """A folder with `paper.toml` / `compact.toml` replacing the packaged prompt templates."""
-    ranker_rooms_file: Path | None = None
-    """A TOML file replacing the embedding backend's packaged room descriptions."""
-    ranker_model_path: Path | None = None
-    """`llm` backend: the GGUF model file (written there from the package if missing); None: the
-    user cache (`~/.cache/lgr/gemma-3-270m-q4_k_m.gguf`)."""
-    ranker_llm_file: Path | None = None
-    """A TOML file replacing the `llm` backend's packaged templates (`backends/llm.toml`)."""
-    ranker_room_weight: Annotated[float, Field(ge=0, le=1)] = 0.5
-    """Embedding backend: weight of target-to-room affinity against target-to-object affinity."""
-    ranker_room_softness: Annotated[float, Field(ge=0, le=10)] = 0.05
-    """Embedding backend: temperature of P(room | view) = softmax(room scores / softness), over
-    which a view's room term is the expected target-to-room affinity; 0: the best room only."""
-    ranker_frontier_weight: Annotated[float, Field(ge=0, le=10)] = 0.5
-    """Embedding backend: weight of the exploration term, min(1, frontier cells / 200) of a
-    candidate that carries `frontier_cells` (0: rank by knowledge alone)."""
-    ranker_room_temperature: Annotated[float, Field(gt=0, le=10)] = 0.1
-    """Embedding backend: temperature of the room prior that scores a view with no detection
-    (the soft maximum of the target's room affinities; small = optimistic, large = their mean)."""
-    ranker_torch_threads: Annotated[int, Field(ge=1, le=64)] = 1
-    ranker_device: str = "cpu"
-
-    ranker_timeout_s: Annotated[float, Field(gt=0)] = 60.0
-    """One HTTP call to the language model."""
-    ranker_retries: Annotated[int, Field(ge=0, le=10)] = 3
-    ranker_backoff_s: Annotated[float, Field(ge=0)] = 0.5
-    ranker_backoff_max_s: Annotated[float, Field(ge=0)] = 20.0
-    ranker_breaker_failures: Annotated[int, Field(ge=1)] = 5
-    """Consecutive failed calls that open the circuit breaker."""
-    ranker_breaker_reset_s: Annotated[float, Field(gt=0)] = 30.0
-    ranker_max_parallel_calls: Annotated[int, Field(ge=1, le=64)] = 8
-    ranker_max_tokens: Annotated[int, Field(ge=1, le=65536)] | None = None
-    """Chat backends: the most tokens one answer may have (`max_tokens` / `maxOutputTokens`);
-    None: the server's default (a base model may otherwise write until its context is full)."""
-
-    ranker_cache_ttl_s: Annotated[float, Field(gt=0)] = 7 * 24 * 3600.0
-    ranker_cache_items: Annotated[int, Field(ge=1)] = 100_000
 
     ranker_auth_token: SecretStr | None = None
     """Bearer token required on POST /v1/rank when set."""
@@ -97,8 +122,7 @@ class RankerSettings(LgrSettings):
     ranker_inline_fallback: bool = True
     """With Redis unreachable, the API ranks inline (without cache) instead of answering 503."""
 
-    @field_validator("ranker_model", "ranker_base_url", "ranker_api_key", "ranker_auth_token",
-                     "ranker_prompts_dir", "ranker_rooms_file", "ranker_model_path", "ranker_llm_file", mode="before")
+    @field_validator("ranker_model", "ranker_base_url", "ranker_api_key", "ranker_auth_token", mode="before")
     @classmethod
     def _empty_is_none(cls, value: Any) -> Any:
         return None if value == "" else value
@@ -109,67 +133,3 @@ class RankerSettings(LgrSettings):
         if self.ranker_rooms_file is not None and not self.ranker_rooms_file.is_file():
             raise ValueError(f"ranker_rooms_file {str(self.ranker_rooms_file)!r} is no file")
         RankerConfig.from_settings(self)
-
-
-@dataclass(frozen=True)
-class RankerConfig:
-    """What the core needs, as plain values."""
-
-    backend: BackendName = "embedding"
-    model: str = DEFAULT_MODELS["embedding"]
-    base_url: str | None = None
-    api_key: str | None = None
-    prompt_style: PromptStyleName = "paper"
-    prompts_dir: Path | None = None
-    rooms_file: Path | None = None
-    model_path: Path | None = None
-    llm_file: Path | None = None
-    room_weight: float = 0.5
-    room_temperature: float = 0.1
-    room_softness: float = 0.05
-    frontier_weight: float = 0.5
-    torch_threads: int = 1
-    device: str = "cpu"
-    timeout_s: float = 60.0
-    retries: int = 3
-    backoff_s: float = 0.5
-    backoff_max_s: float = 20.0
-    breaker_failures: int = 5
-    breaker_reset_s: float = 30.0
-    max_parallel_calls: int = 8
-    max_tokens: int | None = None
-    cache_ttl_s: float = 7 * 24 * 3600.0
-    cache_items: int = 100_000
-    redis_url: str | None = None
-
-    @classmethod
-    def from_settings(cls, settings: RankerSettings) -> RankerConfig:
-        backend = settings.ranker_backend
-        return cls(
-            backend=backend,
-            model=settings.ranker_model or DEFAULT_MODELS[backend],
-            base_url=(settings.ranker_base_url or DEFAULT_BASE_URLS.get(backend) or None),
-            api_key=settings.ranker_api_key.get_secret_value() if settings.ranker_api_key else None,
-            prompt_style=settings.ranker_prompt_style,
-            prompts_dir=settings.ranker_prompts_dir,
-            rooms_file=settings.ranker_rooms_file,
-            model_path=settings.ranker_model_path,
-            llm_file=settings.ranker_llm_file,
-            room_weight=settings.ranker_room_weight,
-            room_temperature=settings.ranker_room_temperature,
-            room_softness=settings.ranker_room_softness,
-            frontier_weight=settings.ranker_frontier_weight,
-            torch_threads=settings.ranker_torch_threads,
-            device=settings.ranker_device,
-            timeout_s=settings.ranker_timeout_s,
-            retries=settings.ranker_retries,
-            backoff_s=settings.ranker_backoff_s,
-            backoff_max_s=settings.ranker_backoff_max_s,
-            breaker_failures=settings.ranker_breaker_failures,
-            breaker_reset_s=settings.ranker_breaker_reset_s,
-            max_parallel_calls=settings.ranker_max_parallel_calls,
-            max_tokens=settings.ranker_max_tokens,
-            cache_ttl_s=settings.ranker_cache_ttl_s,
-            cache_items=settings.ranker_cache_items,
-            redis_url=settings.redis_url,
-        )

@@ -7,8 +7,9 @@ evaluation builds one directly. Defaults are DESIGN §7: the robot's from `lgr_c
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Annotated, Literal
 
+from lgr_common.bounds import Ge, Gt, Le, Lt
 from lgr_common.robot import ROBOT
 
 RendererChoice = Literal["auto", "egl", "tiny"]
@@ -18,15 +19,15 @@ RendererChoice = Literal["auto", "egl", "tiny"]
 class RenderConfig:
     """The camera: pinhole with square pixels, principal point at the image centre."""
 
-    width: int = ROBOT.camera_width
-    height: int = ROBOT.camera_height
-    hfov_deg: float = ROBOT.camera_hfov_deg
-    depth_min_m: float = ROBOT.depth_min_m
-    depth_max_m: float = ROBOT.depth_max_m
-    camera_height_m: float = ROBOT.camera_height_m
-    pitch_deg: float = 0.0
+    width: Annotated[int, Gt(0), Le(4096)] = ROBOT.camera_width
+    height: Annotated[int, Gt(0), Le(4096)] = ROBOT.camera_height
+    hfov_deg: Annotated[float, Gt(0), Lt(180)] = ROBOT.camera_hfov_deg
+    depth_min_m: Annotated[float, Ge(0)] = ROBOT.depth_min_m
+    depth_max_m: Annotated[float, Gt(0)] = ROBOT.depth_max_m
+    camera_height_m: Annotated[float, Gt(0)] = ROBOT.camera_height_m
+    pitch_deg: Annotated[float, Ge(-89), Le(89)] = 0.0
     """Positive looks up; 0 is the paper's level camera."""
-    views: int = 8
+    views: Annotated[int, Ge(1), Le(32)] = 8
     """Views per capture at headings 0, 360/views, ... (8 x 45 deg covers the circle at HFOV 45)."""
     renderer: RendererChoice = "auto"
     """`auto`: EGL when its plugin loads, else the tiny renderer. Never chosen by timing, so the
@@ -36,9 +37,9 @@ class RenderConfig:
     """Draw objects with furniture meshes (`lgr_simulator.meshes`); False: every object a box."""
     mesh_cache_dir: str = ""
     """Where converted meshes are kept ("" = $XDG_CACHE_HOME/lgr/meshes, else ~/.cache/lgr/meshes)."""
-    rgb_noise_std: float = 0.0
+    rgb_noise_std: Annotated[float, Ge(0)] = 0.0
     """Sensor noise: Gaussian RGB noise, standard deviation in 8-bit levels (0 = off)."""
-    depth_noise: float = 0.0
+    depth_noise: Annotated[float, Ge(0)] = 0.0
     """Sensor noise: Gaussian depth noise of standard deviation `depth_noise * z**2` metres (0 = off;
     ~0.0016 is a Kinect-class camera: 1.6 mm at 1 m, 4 cm at 5 m)."""
 
@@ -58,18 +59,18 @@ class RenderConfig:
 @dataclass(frozen=True)
 class SimulatorConfig:
     render: RenderConfig = field(default_factory=RenderConfig)
-    robot_radius_m: float = ROBOT.radius_m
+    robot_radius_m: Annotated[float, Gt(0)] = ROBOT.radius_m
     robot_height_m: float = ROBOT.height_m
     """Objects whose box reaches below this height (and above `min_obstacle_height_m`) block."""
     min_obstacle_height_m: float = 0.05
     """Flat things (a phone on the floor, a rug) are driven over."""
     wall_thickness_m: float = 0.05
-    grid_resolution_m: float = 0.05
-    success_distance_m: float = ROBOT.success_distance_m
+    grid_resolution_m: Annotated[float, Gt(0)] = 0.05
+    success_distance_m: Annotated[float, Gt(0)] = ROBOT.success_distance_m
     linear_speed_mps: float = 0.5
     """For the simulated clock (`time_s`) only: motion is kinematic."""
     turn_speed_dps: float = 90.0
-    house_cache: int = 8
+    house_cache: Annotated[int, Ge(1)] = 8
     """Houses (parsed house + ground truth) kept per process, shared by every robot."""
 
     def __post_init__(self) -> None:

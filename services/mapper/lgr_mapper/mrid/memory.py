@@ -31,9 +31,11 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
+from typing import Annotated
 
 import numpy as np
 
+from lgr_common.bounds import Ge, Gt, Le, Lt
 from lgr_common.imaging import decode_depth
 from lgr_common.messages import (
     DetectionsMessage,
@@ -46,30 +48,30 @@ from lgr_common.vocabulary import LABELS, label_of
 
 @dataclass(frozen=True)
 class MridConfig:
-    merge_m: float = 1.0
+    merge_m: Annotated[float, Gt(0)] = 1.0
     """A detection this close (horizontally) to an item of its label is that item."""
-    hit: float = 1.0
+    hit: Annotated[float, Gt(0)] = 1.0
     """Evidence added per viewpoint that detects the item, times the detection's score (the
     best of the viewpoint's)."""
-    miss: float = -1.5
+    miss: Annotated[float, Lt(0)] = -1.5
     """Evidence added per viewpoint that looked at its place and did not detect it."""
-    absent: float = -3.0
+    absent: Annotated[float, Lt(0)] = -3.0
     """Evidence added when a robot that went to verify it reports it absent."""
-    max_evidence: float = 5.0
+    max_evidence: Annotated[float, Gt(0)] = 5.0
     remove_below: float = 0.0
     """Items whose evidence falls below this are removed."""
-    confident_at: float = 0.7
+    confident_at: Annotated[float, Gt(0), Lt(1)] = 0.7
     """A recall is confident (worth a map-based search) when its best item reaches this
     confidence (sigmoid of the evidence)."""
-    negative_range_m: float = 3.0
+    negative_range_m: Annotated[float, Gt(0)] = 3.0
     """A negative observation needs the item's place this close to the camera: the detector
     misses far objects (semantic detector's recall falls with range), so farther looks say
     nothing."""
-    occlusion_margin_m: float = 0.25
+    occlusion_margin_m: Annotated[float, Ge(0)] = 0.25
     """The depth at the item's pixel may end this much before the item (plus its extent) and
     still count as seeing its place (its own front face, the depth noise)."""
     min_extent_m: float = 0.25
-    min_score: float = 0.0
+    min_score: Annotated[float, Ge(0), Le(1)] = 0.0
     """Detections below this score are not remembered."""
     max_views: int = 8
     """Viewpoints kept per item (newest)."""
