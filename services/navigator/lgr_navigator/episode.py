@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import math
+from enum import Enum
 from typing import Protocol
 
 from lgr_common.errors import ContractError, LgrError, QueryTimeout
@@ -63,6 +64,17 @@ class MapperPort(Protocol):
 class MemoryPort(Protocol):
     async def recall(self, query: RecallQuery) -> RecallResult: ...
     async def absent(self, report: AbsenceReport) -> RecallResult: ...
+
+
+class Arrival(Enum):
+    """How a drive towards a subgoal ended."""
+
+    TARGET = "target"
+    """At the target's goal: the episode succeeds."""
+    SUBGOAL = "subgoal"
+    """At another subgoal (a frontier, a lookout, ...)."""
+    SHORT = "short"
+    """Not there: cut short by the segment limit or the budget, or the subgoal was given up."""
 
 
 class _Episode:
@@ -173,8 +185,8 @@ async def _loop(episode: _Episode, navigator: Navigator, sim: SimulatorPort, map
                 return decision.stop
             assert decision.subgoal is not None
             before = (captured.pose.x, captured.pose.z)
-            reached = await _drive(episode, navigator, decision.subgoal, sim, mapper, config)
-            if reached == "target":
+            arrival = await _drive(episode, navigator, decision.subgoal, sim, mapper, config)
+            if arrival is Arrival.TARGET:
                 return "target_reached"
             if episode.budget_left_m() <= 1e-6:
                 return "budget_distance"
@@ -202,9 +214,8 @@ async def _map_of(episode_id: str, viewpoint: int, sim: SimulatorPort, mapper: M
 
 
 async def _drive(episode: _Episode, navigator: Navigator, subgoal: Subgoal, sim: SimulatorPort,
-                 mapper: MapperPort, config: NavigatorConfig) -> str:
-    """Drive towards `subgoal`, replanning after each bumper stop. Returns "target" when the
-    target's goal was reached, "reached" for a frontier, "" otherwise."""
+                 mapper: MapperPort, config: NavigatorConfig) -> Arrival:
+    """Drive towards `subgoal`, replanning after each bumper stop."""
     command = episode.command
     replans = 0
     while True:
@@ -226,9 +237,10 @@ async def _drive(episode: _Episode, navigator: Navigator, subgoal: Subgoal, sim:
         else:
             moved = None
         if navigator.reached(subgoal, episode.pose):
-            return "target" if subgoal.kind == "target" else "reached"
+            navigator.arrived(subgoal)
+            return Arrival.TARGET if subgoal.kind == "target" else Arrival.SUBGOAL
         if moved is None or not moved.bumped:
-            return ""  # cut short by the segment limit or the budget
+            return Arrival.SHORT  # cut short by the segment limit or the budget
         episode.bumps += 1
         contact = moved.contact_xz or bumper_contact(moved.pose, config.robot_radius_m)
         navigator.add_contact(contact)
@@ -241,7 +253,7 @@ async def _drive(episode: _Episode, navigator: Navigator, subgoal: Subgoal, sim:
         if decision.unreachable:
             await _report(mapper, command.episode_id, decision.unreachable, moved.pose)
         if decision.subgoal is None or episode.budget_left_m() <= 1e-6:
-            return ""
+            return Arrival.SHORT
         subgoal = decision.subgoal
 
 

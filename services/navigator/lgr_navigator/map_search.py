@@ -109,13 +109,6 @@ class MapSearch:
         t = min(self.config.memory_look_m, distance) / distance
         return place[0] + t * (camera[0] - place[0]), place[1] + t * (camera[1] - place[1])
 
-    def as_instance(self) -> ObjectInstance:
-        """The active place as an object instance (what the navigator's goal finders take)."""
-        assert self.active is not None
-        o = self.active
-        return ObjectInstance(id=o.id, label=o.label, position=o.position, count=o.seen, score=o.confidence,
-                              first_viewpoint=0, last_viewpoint=0)
-
     def look(self, xz: tuple[float, float], targets: list[ObjectInstance], in_sight: bool) -> int | None:
         """After a viewpoint at `xz`: the id of the active place when the robot has now looked at
         it — from close enough, with the place `in_sight` (nothing mapped between) — and the
