@@ -13,7 +13,7 @@ import pytest
 
 from lgr_common.messages import JudgeResult, NavigateResult
 from lgr_common.messages.ranking import RankCandidate, RankRequest
-from lgr_navigator.metrics import EpisodeOutcome, measure
+from lgr_navigator.measures import EpisodeOutcome, measure_episode
 
 from lgr_cli.evaluation import bounds
 from lgr_cli.evaluation.episodes import parse_args
@@ -87,13 +87,13 @@ def _outcome(stop: str, near: bool) -> EpisodeOutcome:
 
 @pytest.mark.parametrize("stop", ["budget_viewpoints", "budget_distance", "no_frontier", "stuck", "error"])
 def test_an_episode_that_does_not_stop_by_itself_fails_even_at_the_target(stop):
-    values = measure(_outcome(stop, near=True))
+    values = measure_episode(_outcome(stop, near=True))
     assert values["success"] == 0.0 and values["spl"] == 0.0
 
 
 def test_success_needs_the_stop_and_the_ground_truth():
-    assert measure(_outcome("target_reached", near=True))["spl"] == pytest.approx(0.5)
-    assert measure(_outcome("target_reached", near=False))["success"] == 0.0
+    assert measure_episode(_outcome("target_reached", near=True))["spl"] == pytest.approx(0.5)
+    assert measure_episode(_outcome("target_reached", near=False))["success"] == 0.0
 
 
 # -- paired differences -------------------------------------------------------------------------
@@ -224,3 +224,22 @@ def test_room_oracle_replaces_only_the_backends_room_classification():
     oracle.given = {"v0": "bathroom", "v1": "kitchen"}
     told = oracle.rank_sync(query)
     assert told.rooms[:2] == ("bathroom", "kitchen") and told.rooms[2] == real.rank_sync(query).rooms[2]
+
+
+def test_the_record_has_one_field_per_registered_measure_and_a_failed_one_is_measured_too():
+    from dataclasses import fields
+
+    from lgr_cli.evaluation.runner import EpisodeRecord, EpisodeTask
+    from lgr_common.messages import EpisodeSpec, HouseRef, RobotPose
+    from lgr_navigator.measures import MEASURES
+
+    names = [f.name for f in fields(EpisodeRecord)]
+    assert names[:4] == ["house", "episode", "policy", "target"]
+    assert names[4:4 + len(MEASURES)] == list(MEASURES)
+    spec = EpisodeSpec(episode_id="h-e0", house_id="h", index=0, target="toilet", target_type="Toilet",
+                       start=RobotPose(x=0.0, z=0.0), shortest_path_m=3.5)
+    failed = EpisodeRecord.failed(EpisodeTask(spec, HouseRef(house_id="h", path="h.json"), "random", 0), "boom")
+    assert (failed.success, failed.spl, failed.soft_spl, failed.stop_reason, failed.error) == (
+        False, 0.0, 0.0, "error", "boom")
+    assert failed.shortest_path_m == failed.distance_to_success_m == 3.5 and failed.viewpoints == 0
+    assert EpisodeRecord(**failed.to_json()) == failed

@@ -9,7 +9,7 @@ import pytest
 
 from lgr_common.messages import ViewpointRanking
 from lgr_navigator.config import NavigatorConfig
-from lgr_navigator.policies import POLICIES, Candidate, PolicyContext, distance_weight, make_policy
+from lgr_navigator.policies import POLICIES, ReachableFrontier, PolicyContext, distance_weight, make_policy
 
 from tests.navigator.navigator_world import frontier
 
@@ -17,9 +17,9 @@ CONFIG = NavigatorConfig()
 HEADINGS = [0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0]
 
 
-def candidate(fid: int, x: float, z: float, distance: float, score: float = 0.0) -> Candidate:
+def candidate(fid: int, x: float, z: float, distance: float, score: float = 0.0) -> ReachableFrontier:
     f = frontier(fid, (0, 0), score=score).model_copy(update={"representative_xz": (x, z)})
-    return Candidate(frontier=f, goal=(0, 0), goal_xz=(x, z), distance_m=distance)
+    return ReachableFrontier(frontier=f, goal=(0, 0), goal_xz=(x, z), distance_m=distance)
 
 
 def ranking(order: list[int], status: str = "ok") -> ViewpointRanking:

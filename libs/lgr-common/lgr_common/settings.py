@@ -304,8 +304,8 @@ def settings_class(name: str, *cores: CoreFields, base: type[S] = LgrSettings) -
     if optional:
         validators["_empty_core"] = field_validator(*optional, mode="before")(lambda cls, v: None if v == "" else v)
     module = sys._getframe(1).f_globals.get("__name__", __name__)
-    return create_model(name, __base__=base, __module__=module, __validators__=validators,  # type: ignore[call-overload]
-                        **fields_)
+    return create_model(name, __base__=base, __module__=module,  # type: ignore[call-overload]
+                        __validators__=validators, **fields_)
 
 
 def _bare(annotation: Any) -> Any:

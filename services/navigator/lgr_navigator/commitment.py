@@ -13,7 +13,7 @@ import logging
 from dataclasses import dataclass
 
 from lgr_navigator.config import NavigatorConfig
-from lgr_navigator.policies import Candidate, PolicyContext, SubgoalPolicy
+from lgr_navigator.policies import PolicyContext, ReachableFrontier, SubgoalPolicy
 
 log = logging.getLogger(__name__)
 
@@ -51,7 +51,8 @@ class SubgoalCommitment:
         self.excluded.add(frontier_id)
         self.current = None
 
-    def choose(self, candidates: list[Candidate], context: PolicyContext) -> tuple[Candidate | None, list[int]]:
+    def choose(self, candidates: list[ReachableFrontier],
+               context: PolicyContext) -> tuple[ReachableFrontier | None, list[int]]:
         """The subgoal among `candidates` and the frontiers abandoned on the way."""
         abandoned: list[int] = []
         current = None
@@ -87,7 +88,7 @@ class SubgoalCommitment:
             self.current = _Progress(chosen.frontier.id, chosen.distance_m, self.odometer_m)
         return chosen, abandoned
 
-    def _track_progress(self, current: Candidate) -> None:
+    def _track_progress(self, current: ReachableFrontier) -> None:
         """Closer (by more than the goal tolerance) than ever before: the progress window restarts."""
         assert self.current is not None
         if current.distance_m < self.current.best_remaining_m - self.config.goal_tolerance_m:
@@ -99,7 +100,7 @@ class SubgoalCommitment:
             self.returns[frontier_id] = self.returns.get(frontier_id, 0) + 1
 
     # -- questions (no change) ------------------------------------------------------------------
-    def _clearly_better(self, chosen: Candidate, current: Candidate) -> bool:
+    def _clearly_better(self, chosen: ReachableFrontier, current: ReachableFrontier) -> bool:
         mine, theirs = self.policy.utility(current), self.policy.utility(chosen)
         return not (mine is None or theirs is None or theirs <= mine + self.config.hysteresis * abs(mine))
 

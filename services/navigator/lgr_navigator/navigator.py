@@ -39,7 +39,7 @@ from lgr_navigator.costmap import CostMap
 from lgr_navigator.lookouts import Lookouts
 from lgr_navigator.map_search import LOOKOUT_RADIUS_M, MapSearch, in_sight
 from lgr_navigator.planning import GridPlanner
-from lgr_navigator.policies import Candidate, PolicyContext, SubgoalPolicy
+from lgr_navigator.policies import PolicyContext, ReachableFrontier, SubgoalPolicy
 from lgr_navigator.reach import XZ, ReachMap, Subgoal, SubgoalKind, subgoal_along
 from lgr_navigator.target_belief import TargetBelief, is_target, xz_of
 
@@ -236,7 +236,8 @@ class Navigator:
         self.belief.verify_at(xz_of(instance))
         return short
 
-    def _recall_subgoal(self, search: MapSearch, candidates: list[Candidate], reach: ReachMap) -> Subgoal | None:
+    def _recall_subgoal(self, search: MapSearch, candidates: list[ReachableFrontier],
+                        reach: ReachMap) -> Subgoal | None:
         """To the lookout of the remembered place (`MapSearch.lookout_xz`); while no cell near
         it is reachable on the map, the frontier that best approaches it."""
         lookout = search.lookout_xz

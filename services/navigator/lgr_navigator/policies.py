@@ -31,7 +31,7 @@ from lgr_navigator.planning import Cell
 
 
 @dataclass(frozen=True)
-class Candidate:
+class ReachableFrontier:
     """A reachable frontier and how to get there."""
 
     frontier: Frontier
@@ -52,11 +52,11 @@ class PolicyContext:
 class SubgoalPolicy(Protocol):
     name: str
 
-    def choose(self, candidates: Sequence[Candidate], context: PolicyContext) -> Candidate | None:
+    def choose(self, candidates: Sequence[ReachableFrontier], context: PolicyContext) -> ReachableFrontier | None:
         """The next subgoal among `candidates` (ordered by frontier id), or None when empty."""
         ...
 
-    def utility(self, candidate: Candidate) -> float | None:
+    def utility(self, candidate: ReachableFrontier) -> float | None:
         """How good a subgoal is (higher is better), for hysteresis; None for policies that do
         not score subgoals (they keep a subgoal until it is reached or fails)."""
         ...
@@ -68,12 +68,12 @@ class RandomFrontier:
     def __init__(self, config: NavigatorConfig) -> None:
         self.config = config
 
-    def choose(self, candidates: Sequence[Candidate], context: PolicyContext) -> Candidate | None:
+    def choose(self, candidates: Sequence[ReachableFrontier], context: PolicyContext) -> ReachableFrontier | None:
         if not candidates:
             return None
         return candidates[int(context.rng.integers(len(candidates)))]
 
-    def utility(self, candidate: Candidate) -> float | None:
+    def utility(self, candidate: ReachableFrontier) -> float | None:
         return None
 
 
@@ -83,10 +83,10 @@ class NearestFrontier:
     def __init__(self, config: NavigatorConfig) -> None:
         self.config = config
 
-    def choose(self, candidates: Sequence[Candidate], context: PolicyContext) -> Candidate | None:
+    def choose(self, candidates: Sequence[ReachableFrontier], context: PolicyContext) -> ReachableFrontier | None:
         return min(candidates, key=lambda c: (c.distance_m, c.frontier.id), default=None)
 
-    def utility(self, candidate: Candidate) -> float | None:
+    def utility(self, candidate: ReachableFrontier) -> float | None:
         return -candidate.distance_m
 
 
@@ -106,7 +106,7 @@ class LgrSector:
     def __init__(self, config: NavigatorConfig) -> None:
         self.config = config
 
-    def choose(self, candidates: Sequence[Candidate], context: PolicyContext) -> Candidate | None:
+    def choose(self, candidates: Sequence[ReachableFrontier], context: PolicyContext) -> ReachableFrontier | None:
         if not candidates:
             return None
         ranking = context.ranking
@@ -120,7 +120,7 @@ class LgrSector:
                     return inside[int(context.rng.integers(len(inside)))]
         return candidates[int(context.rng.integers(len(candidates)))]
 
-    def utility(self, candidate: Candidate) -> float | None:
+    def utility(self, candidate: ReachableFrontier) -> float | None:
         return None
 
 
@@ -139,11 +139,11 @@ class LgrFused:
     def __init__(self, config: NavigatorConfig) -> None:
         self.config = config
 
-    def utility(self, candidate: Candidate) -> float | None:
+    def utility(self, candidate: ReachableFrontier) -> float | None:
         score = max(candidate.frontier.score, 0.0) + self.config.fused_score_floor
         return distance_weight(candidate.distance_m, self.config) * score
 
-    def choose(self, candidates: Sequence[Candidate], context: PolicyContext) -> Candidate | None:
+    def choose(self, candidates: Sequence[ReachableFrontier], context: PolicyContext) -> ReachableFrontier | None:
         return max(candidates, key=lambda c: (self.utility(c), -c.distance_m, -c.frontier.id), default=None)
 
 

@@ -20,7 +20,7 @@ from lgr_common.messages import Frontier, MapState
 from lgr_navigator.config import NavigatorConfig
 from lgr_navigator.costmap import CostMap, disk_cells
 from lgr_navigator.planning import Cell, DistanceField, GridPlanner, Path, simplify
-from lgr_navigator.policies import Candidate
+from lgr_navigator.policies import ReachableFrontier
 
 XZ = tuple[float, float]
 SubgoalKind = Literal["frontier", "target", "verify", "approach", "lookout", "recall"]
@@ -50,7 +50,7 @@ def subgoal_along(costmap: CostMap, kind: SubgoalKind, goal: Cell, path: Path | 
 class FrontierGoals:
     """The frontiers of one viewpoint sorted out by reach."""
 
-    reachable: list[Candidate]
+    reachable: list[ReachableFrontier]
     """Ordered by frontier id."""
     unreachable: list[int]
     """No cell of theirs is reachable: to report to the mapper."""
@@ -92,7 +92,7 @@ class ReachMap:
             if math.dist(goal_xz, robot_xz) <= tolerance_m:
                 stood_on.append(frontier.id)
                 continue
-            reachable.append(Candidate(frontier, goal, goal_xz, self.distances.cost_to(goal) * resolution))
+            reachable.append(ReachableFrontier(frontier, goal, goal_xz, self.distances.cost_to(goal) * resolution))
         return FrontierGoals(reachable, unreachable, stood_on)
 
     def _nearest_cell(self, cells: np.ndarray) -> Cell | None:
@@ -121,10 +121,10 @@ class ReachMap:
                 best = (float(costs[i]), (int(rows[i]), int(cols[i])))
         return None if best is None else best[1]
 
-    def approach(self, points_xz: list[XZ], candidates: list[Candidate]) -> Subgoal | None:
+    def approach(self, points_xz: list[XZ], candidates: list[ReachableFrontier]) -> Subgoal | None:
         """A point is known but no cell near it is reachable yet: the frontier minimising path
         length plus the straight distance left from it to the nearest of `points_xz`."""
-        def left(c: Candidate) -> float:
+        def left(c: ReachableFrontier) -> float:
             return min(math.dist(c.goal_xz, xz) for xz in points_xz)
 
         chosen = min(candidates, key=lambda c: (c.distance_m + left(c), c.frontier.id), default=None)

@@ -10,11 +10,11 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, make_dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
-from lgr_common.errors import ErrorCode
+from lgr_common.errors import ErrorCode, ErrorInfo
 from lgr_common.messages import (
     EpisodeSpec,
     HouseRef,
@@ -26,7 +26,7 @@ from lgr_common.messages import (
     ResetCommand,
     ResetResult,
 )
-from lgr_navigator.metrics import EpisodeOutcome, measure
+from lgr_navigator.measures import MEASURES, EpisodeOutcome, measure_episode
 
 from lgr_cli.evaluation.variants import parse_variant
 
@@ -61,49 +61,47 @@ class EpisodeTask:
         return f"{self.spec.episode_id}-{self.policy}"
 
 
-@dataclass(frozen=True)
-class EpisodeRecord:
-    """One line of results.json (DESIGN §7, plus the other measures and why it stopped)."""
+def _to_json(self: Any) -> dict:
+    return asdict(self)
 
-    house: str
-    episode: str
-    policy: str
-    target: str
-    success: bool
-    spl: float
-    path_length_m: float
-    shortest_path_m: float
-    viewpoints: int
-    ranker_calls: int
-    wall_s: float
-    soft_spl: float
-    distance_to_success_m: float
-    stop_reason: str
-    target_seen: bool
-    bumps: int
-    error: str | None = None
-    found_by: str | None = None
-    """`memory` or `lgr`: which search found the target (None when the robot did not stop at it)."""
-    # Set by `--sequence` runs (sequences.py); None otherwise.
-    query_index: int | None = None
-    """1-based position of the query in its sequence."""
-    sequence: int | None = None
-    memory: bool | None = None
-    robot: str | None = None
-    moved: int | None = None
-    """Objects moved since the previous query of the sequence."""
 
-    def to_json(self) -> dict:
-        return asdict(self)
+def _failed(cls: type, task: EpisodeTask, error: str) -> Any:
+    """An episode that could not be run at all (a crashed worker, a bug): the measures of an
+    episode that ended in an error where it started, never judged (a failure on l*)."""
+    spec = task.spec
+    navigate = NavigateResult(episode_id=task.episode_id, policy=task.policy, stop_reason="error",
+                              error=ErrorInfo(code=ErrorCode.INTERNAL, message=error))
+    return cls(house=spec.house_id, episode=spec.episode_id, policy=task.policy, target=spec.target,
+               **measure_episode(EpisodeOutcome(navigate, _unjudged(task), 0.0)))
 
-    @classmethod
-    def failed(cls, task: EpisodeTask, error: str) -> EpisodeRecord:
-        """An episode that could not be run at all (a crashed worker, a bug): a failure on l*."""
-        spec = task.spec
-        return cls(house=spec.house_id, episode=spec.episode_id, policy=task.policy, target=spec.target,
-                   success=False, spl=0.0, path_length_m=0.0, shortest_path_m=spec.shortest_path_m, viewpoints=0,
-                   ranker_calls=0, wall_s=0.0, soft_spl=0.0, distance_to_success_m=spec.shortest_path_m,
-                   stop_reason="error", target_seen=False, bumps=0, error=error)
+
+def _record_class() -> type:
+    """`EpisodeRecord`: the episode's names, then one field per registered measure
+    (`lgr_navigator.measures.MEASURES`, in their order), then the sequence fields."""
+    measured = [(m.name, m.kind) if m.required else (m.name, m.kind, field(default=None)) for m in MEASURES.values()]
+    sequence = [("query_index", int | None, field(default=None)), ("sequence", int | None, field(default=None)),
+                ("memory", bool | None, field(default=None)), ("robot", str | None, field(default=None)),
+                ("moved", int | None, field(default=None))]
+    record = make_dataclass("EpisodeRecord", [("house", str), ("episode", str), ("policy", str), ("target", str),
+                                              *measured, *sequence],
+                            frozen=True, namespace={"to_json": _to_json, "failed": classmethod(_failed)})
+    record.__module__, record.__doc__ = __name__, RECORD_DOC  # pickled by name (worker processes, Ray)
+    return record
+
+
+RECORD_DOC = """One line of results.json: the episode (house, episode, policy, target), every registered
+measure (DESIGN §7: success, SPL, ...; why it stopped; `found_by`: `memory` or `lgr`, which search
+found the target), and, set by `--sequence` runs (sequences.py, None otherwise), `query_index`
+(1-based position of the query in its sequence), `sequence`, `memory`, `robot` and `moved`
+(objects moved since the previous query of the sequence)."""
+EpisodeRecord = _record_class()
+
+
+def _unjudged(task: EpisodeTask) -> JudgeResult:
+    """The judgement of an episode never judged: the robot as far as at the start."""
+    spec = task.spec
+    return JudgeResult(episode_id=task.episode_id, shortest_path_m=spec.shortest_path_m,
+                       distance_to_success_m=spec.shortest_path_m)
 
 
 LOST_SERVICE = frozenset({ErrorCode.TIMEOUT, ErrorCode.TRANSPORT, ErrorCode.NO_EPISODE})
@@ -162,22 +160,14 @@ async def _run_once(backend: Backend, task: EpisodeTask) -> tuple[EpisodeRecord,
     lost = next((f"{e.code.value}: {e.message}" for e in (navigate.error, judge.error)
                  if e is not None and e.code in LOST_SERVICE), None)
     if judge.error is not None:  # never judged: counts as a failure on l*
-        judge = JudgeResult(episode_id=episode_id, shortest_path_m=spec.shortest_path_m,
-                            distance_to_success_m=spec.shortest_path_m)
-    values = measure(EpisodeOutcome(navigate, judge, wall_s))
-    error = navigate.error.message if navigate.error is not None else None
-    if error:
-        log.warning("episode %s: %s", episode_id, error)
+        judge = _unjudged(task)
+    values = measure_episode(EpisodeOutcome(navigate, judge, wall_s))
+    if navigate.error is not None:
+        log.warning("episode %s: %s", episode_id, navigate.error.message)
     if task.picture is not None and lost is None:
         await _picture(backend, task, navigate, bool(values["success"]))
-    return EpisodeRecord(
-        house=spec.house_id, episode=spec.episode_id, policy=task.policy, target=spec.target,
-        success=bool(values["success"]), spl=values["spl"], path_length_m=values["path_length_m"],
-        shortest_path_m=values["shortest_path_m"], viewpoints=int(values["viewpoints"]),
-        ranker_calls=int(values["ranker_calls"]), wall_s=round(values["wall_s"], 3), soft_spl=values["soft_spl"],
-        distance_to_success_m=values["distance_to_success_m"], stop_reason=navigate.stop_reason,
-        target_seen=navigate.target_seen, bumps=navigate.bumps, error=error, found_by=navigate.found_by,
-    ), lost, reset.error is None
+    return EpisodeRecord(house=spec.house_id, episode=spec.episode_id, policy=task.policy, target=spec.target,
+                         **values), lost, reset.error is None
 
 
 async def _picture(backend: Backend, task: EpisodeTask, navigate: NavigateResult, success: bool) -> None:

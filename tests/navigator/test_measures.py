@@ -1,11 +1,11 @@
-"""Episode measures: SPL and soft SPL of hand-made episodes against the formulas."""
+"""Episode measures: SPL and soft SPL of hand-made episodes against the formulas; the registry."""
 
 from __future__ import annotations
 
 import pytest
 
 from lgr_common.messages import JudgeResult, NavigateResult
-from lgr_navigator.metrics import MEASURES, EpisodeOutcome, measure, spl
+from lgr_navigator.measures import MEASURES, EpisodeOutcome, measure, measure_episode, spl
 
 
 def outcome(success: bool, l_star: float, driven: float, left: float = 0.0, wall: float = 1.5) -> EpisodeOutcome:
@@ -19,7 +19,7 @@ def outcome(success: bool, l_star: float, driven: float, left: float = 0.0, wall
 def test_spl_of_hand_made_episodes_equals_the_formula() -> None:
     # Three episodes: success with a detour, success on the shortest path, failure.
     episodes = [outcome(True, 4.0, 10.0), outcome(True, 5.0, 5.0), outcome(False, 3.0, 2.0, left=1.2)]
-    values = [measure(e)["spl"] for e in episodes]
+    values = [measure_episode(e)["spl"] for e in episodes]
     assert values == [pytest.approx(0.4), 1.0, 0.0]
     assert sum(values) / 3 == pytest.approx((1 * 4 / 10 + 1 * 5 / 5 + 0) / 3)
     # A path shorter than l* (cannot happen in a sound simulator) is clipped by max(l, l*).
@@ -27,19 +27,29 @@ def test_spl_of_hand_made_episodes_equals_the_formula() -> None:
 
 
 def test_soft_spl_counts_progress_of_failures() -> None:
-    failed = measure(outcome(False, 8.0, 10.0, left=2.0))
+    failed = measure_episode(outcome(False, 8.0, 10.0, left=2.0))
     assert failed["soft_spl"] == pytest.approx((1 - 2.0 / 8.0) * 8.0 / 10.0)
     assert failed["success"] == 0.0 and failed["distance_to_success_m"] == 2.0
-    assert measure(outcome(False, 4.0, 4.0, left=9.0))["soft_spl"] == 0.0
+    assert measure_episode(outcome(False, 4.0, 4.0, left=9.0))["soft_spl"] == 0.0
 
 
-def test_every_measure_has_reset_update_get() -> None:
-    values = measure(outcome(True, 4.0, 8.0))
+def test_every_registered_measure_is_a_value_of_the_episode() -> None:
+    values = measure_episode(outcome(True, 4.0, 8.0))
     assert list(values) == list(MEASURES)
     assert values["viewpoints"] == 7 and values["ranker_calls"] == 9 and values["wall_s"] == 1.5
     assert values["path_length_m"] == 8.0 and values["shortest_path_m"] == 4.0
-    metric = MEASURES["spl"]()
-    metric.update(outcome(True, 4.0, 8.0))
-    assert metric.get() == 0.5
-    metric.reset()
-    assert metric.get() == 0.0
+    assert values["success"] is True and values["spl"] == 0.5 and values["stop_reason"] == "target_reached"
+    assert measure_episode(outcome(True, 4.0, 8.0), ("spl", "bumps")) == {"spl": 0.5, "bumps": 0}
+
+
+def test_a_new_measure_is_one_function_and_a_name_is_registered_once(monkeypatch) -> None:
+    monkeypatch.setattr("lgr_navigator.measures.MEASURES", dict(MEASURES))
+    from lgr_navigator import measures
+
+    @measures.measure("detour_m", float)
+    def detour(o: EpisodeOutcome) -> float:
+        return o.judge.path_length_m - o.judge.shortest_path_m
+
+    assert measures.measure_episode(outcome(True, 4.0, 8.0))["detour_m"] == 4.0
+    with pytest.raises(ValueError, match="twice"):
+        measures.measure("spl", float)(detour)
