@@ -53,3 +53,13 @@ def test_a_new_measure_is_one_function_and_a_name_is_registered_once(monkeypatch
     assert measures.measure_episode(outcome(True, 4.0, 8.0))["detour_m"] == 4.0
     with pytest.raises(ValueError, match="twice"):
         measures.measure("spl", float)(detour)
+
+
+def test_a_measure_may_read_what_the_backend_noted(monkeypatch) -> None:
+    monkeypatch.setattr("lgr_navigator.measures.MEASURES", dict(MEASURES))
+    from lgr_navigator import measures
+
+    measures.measure("near_viewpoint", int | None, required=False)(lambda o: o.notes.get("near_viewpoint"))
+    noted = EpisodeOutcome(outcome(True, 4.0, 8.0).navigate, outcome(True, 4.0, 8.0).judge, 1.0, {"near_viewpoint": 3})
+    assert measures.measure_episode(noted)["near_viewpoint"] == 3
+    assert measures.measure_episode(outcome(True, 4.0, 8.0))["near_viewpoint"] is None

@@ -77,7 +77,9 @@ def _failed(cls: type, task: EpisodeTask, error: str) -> Any:
 
 def _record_class() -> type:
     """`EpisodeRecord`: the episode's names, then one field per registered measure
-    (`lgr_navigator.measures.MEASURES`, in their order), then the sequence fields."""
+    (`lgr_navigator.measures.MEASURES`, in their order), then the sequence fields. A measure
+    defined in the evaluation package registers when its module is imported: import it above,
+    before this runs."""
     measured = [(m.name, m.kind) if m.required else (m.name, m.kind, field(default=None)) for m in MEASURES.values()]
     sequence = [("query_index", int | None, field(default=None)), ("sequence", int | None, field(default=None)),
                 ("memory", bool | None, field(default=None)), ("robot", str | None, field(default=None)),
@@ -161,7 +163,8 @@ async def _run_once(backend: Backend, task: EpisodeTask) -> tuple[EpisodeRecord,
                  if e is not None and e.code in LOST_SERVICE), None)
     if judge.error is not None:  # never judged: counts as a failure on l*
         judge = _unjudged(task)
-    values = measure_episode(EpisodeOutcome(navigate, judge, wall_s))
+    notes = getattr(backend, "episode_notes", None)  # what a backend observed beyond the results (ground truth)
+    values = measure_episode(EpisodeOutcome(navigate, judge, wall_s, notes() if callable(notes) else {}))
     if navigate.error is not None:
         log.warning("episode %s: %s", episode_id, navigate.error.message)
     if task.picture is not None and lost is None:
