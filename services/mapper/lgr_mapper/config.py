@@ -68,7 +68,8 @@ class MapperConfig:
     # -- score map (the paper's query-based occupancy map) ----------------------------------------
     rrf_k: float = 0.0
     """Reciprocal rank 1 / (k + r); 0 reproduces the paper."""
-    sector_deg: float = 45.0
+    sector_deg: float = ROBOT.camera_hfov_deg
+    """Width of a ranked view's sector on the score map (the views' HFOV in the paper)."""
     score_range_m: float = 5.0
     score_aggregation: Aggregation = "mean"
     score_fusion: Fusion = "mean"

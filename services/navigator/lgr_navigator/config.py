@@ -65,7 +65,7 @@ class NavigatorConfig:
     fused_score_floor: Annotated[float, Ge(0)] = 0.05
     """Added to every frontier score before weighting, so a frontier the ranker never scored
     (score 0) is still ordered by distance instead of tying with every other."""
-    lgr_sector_deg: Annotated[float, Gt(0), Le(360)] = 45.0
+    lgr_sector_deg: Annotated[float, Gt(0), Le(360)] = ROBOT.camera_hfov_deg
     """Width of a ranked view's sector in the `lgr` policy (the views' HFOV in the paper)."""
     hysteresis: Annotated[float, Ge(0)] = 0.25
     """A scored policy drops its current subgoal only for one whose utility is this much higher
