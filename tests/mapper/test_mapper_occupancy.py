@@ -10,6 +10,7 @@ from lgr_common.errors import ContractError
 from lgr_common.geometry import camera_to_world
 from lgr_common.imaging import encode_depth, encode_rgb
 from lgr_common.messages import CellState, EncodedImage, PoseMessage, RobotPose, View, ViewsMessage
+from lgr_common.robot import ROBOT
 from mapper_scenes import CAMERA_HEIGHT, Box, intrinsics, render_depth, room, views_message
 
 from lgr_mapper.config import MapperConfig
@@ -95,10 +96,11 @@ def test_a_bumper_contact_is_occupied_and_no_free_ray_erases_it():
     assert _state_at(core, 0.0, 1.0) == CellState.OCCUPIED
     core.integrate(views_message([], 0.0, 0.0, viewpoint=1, ceiling=None), None)
     assert _state_at(core, 0.0, 1.0) == CellState.OCCUPIED
-    # Without a contact point, the contact is straight ahead of the robot's heading (90° = +x).
+    # Without a contact point, the contact is straight ahead of the robot's heading (90° = +x), on
+    # the body's edge (`lgr_common.robot.bumper_contact`, the navigator's rule too).
     core.on_pose(PoseMessage(robot_id="robot0", episode_id="e1", pose=RobotPose(x=1.0, z=0.0, yaw_deg=90.0),
                              bumped=True))
-    assert _state_at(core, 1.0 + 0.18 + 0.05, 0.0) == CellState.OCCUPIED
+    assert _state_at(core, 1.0 + ROBOT.radius_m, 0.0) == CellState.OCCUPIED
 
 
 def test_the_grid_grows_and_keeps_what_it_knew():
