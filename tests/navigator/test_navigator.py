@@ -144,3 +144,16 @@ def test_truncate_cuts_a_polyline_at_a_length() -> None:
     cut = truncate(points, (0.0, 0.0), 2.0)
     assert cut == [(1.0, 0.0), (1.0, 1.0)]
     assert truncate(points, (0.0, 0.0), 0.0) == []
+
+
+def test_reached_is_a_question_and_arrived_is_done_with_the_frontier() -> None:
+    nav = navigator("nearest")
+    a, b = frontier(1, (20, 35)), frontier(2, (20, 5))
+    subgoal = nav.decide(map_state(room(), POSE, viewpoint=0, frontiers=[a, b]), POSE).subgoal
+    assert subgoal is not None and subgoal.frontier_id == 1
+    there = RobotPose(x=subgoal.goal_xz[0], z=subgoal.goal_xz[1])
+    assert nav.reached(subgoal, there) and nav.reached(subgoal, there)
+    assert 1 not in nav.commitment.excluded and nav.commitment.current is not None
+    nav.arrived(subgoal)
+    assert 1 in nav.commitment.excluded and nav.commitment.current is None
+    assert chosen(nav, [a, b], 1) == 2
