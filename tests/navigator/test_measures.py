@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from lgr_common.messages import JudgeResult, NavigateResult
-from lgr_navigator.measures import MEASURES, EpisodeOutcome, measure, measure_episode, spl
+from lgr_navigator.measures import MEASURES, EpisodeOutcome, measure_episode, spl
 
 
 def outcome(success: bool, l_star: float, driven: float, left: float = 0.0, wall: float = 1.5) -> EpisodeOutcome:
