@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import math
+from enum import Enum
 from typing import Protocol
 
 from lgr_common.errors import ContractError, LgrError, QueryTimeout
@@ -41,6 +42,7 @@ from lgr_common.messages import (
     RobotPose,
 )
 from lgr_common.messages.navigation import StopReason
+from lgr_common.robot import bumper_contact
 
 from lgr_navigator.config import NavigatorConfig
 from lgr_navigator.navigator import Navigator, Subgoal, truncate
@@ -62,6 +64,17 @@ class MapperPort(Protocol):
 class MemoryPort(Protocol):
     async def recall(self, query: RecallQuery) -> RecallResult: ...
     async def absent(self, report: AbsenceReport) -> RecallResult: ...
+
+
+class Arrival(Enum):
+    """How a drive towards a subgoal ended."""
+
+    TARGET = "target"
+    """At the target's goal: the episode succeeds."""
+    SUBGOAL = "subgoal"
+    """At another subgoal (a frontier, a lookout, ...)."""
+    SHORT = "short"
+    """Not there: cut short by the segment limit or the budget, or the subgoal was given up."""
 
 
 class _Episode:
@@ -172,8 +185,8 @@ async def _loop(episode: _Episode, navigator: Navigator, sim: SimulatorPort, map
                 return decision.stop
             assert decision.subgoal is not None
             before = (captured.pose.x, captured.pose.z)
-            reached = await _drive(episode, navigator, decision.subgoal, sim, mapper, config)
-            if reached == "target":
+            arrival = await _drive(episode, navigator, decision.subgoal, sim, mapper, config)
+            if arrival is Arrival.TARGET:
                 return "target_reached"
             if episode.budget_left_m() <= 1e-6:
                 return "budget_distance"
@@ -201,9 +214,8 @@ async def _map_of(episode_id: str, viewpoint: int, sim: SimulatorPort, mapper: M
 
 
 async def _drive(episode: _Episode, navigator: Navigator, subgoal: Subgoal, sim: SimulatorPort,
-                 mapper: MapperPort, config: NavigatorConfig) -> str:
-    """Drive towards `subgoal`, replanning after each bumper stop. Returns "target" when the
-    target's goal was reached, "reached" for a frontier, "" otherwise."""
+                 mapper: MapperPort, config: NavigatorConfig) -> Arrival:
+    """Drive towards `subgoal`, replanning after each bumper stop."""
     command = episode.command
     replans = 0
     while True:
@@ -225,11 +237,12 @@ async def _drive(episode: _Episode, navigator: Navigator, subgoal: Subgoal, sim:
         else:
             moved = None
         if navigator.reached(subgoal, episode.pose):
-            return "target" if subgoal.kind == "target" else "reached"
+            navigator.arrived(subgoal)
+            return Arrival.TARGET if subgoal.kind == "target" else Arrival.SUBGOAL
         if moved is None or not moved.bumped:
-            return ""  # cut short by the segment limit or the budget
+            return Arrival.SHORT  # cut short by the segment limit or the budget
         episode.bumps += 1
-        contact = moved.contact_xz or _ahead(moved.pose, config.robot_radius_m)
+        contact = moved.contact_xz or bumper_contact(moved.pose, config.robot_radius_m)
         navigator.add_contact(contact)
         replans += 1
         log.info("bumper stop at (%.2f, %.2f); replan #%d", contact[0], contact[1], replans)
@@ -240,14 +253,8 @@ async def _drive(episode: _Episode, navigator: Navigator, subgoal: Subgoal, sim:
         if decision.unreachable:
             await _report(mapper, command.episode_id, decision.unreachable, moved.pose)
         if decision.subgoal is None or episode.budget_left_m() <= 1e-6:
-            return ""
+            return Arrival.SHORT
         subgoal = decision.subgoal
-
-
-def _ahead(pose: RobotPose, distance_m: float) -> tuple[float, float]:
-    """Where the bumper touches when the simulator does not say: just ahead of the robot."""
-    h = math.radians(pose.yaw_deg)
-    return pose.x + distance_m * math.sin(h), pose.z + distance_m * math.cos(h)
 
 
 async def _report(mapper: MapperPort, episode_id: str, unreachable: list[int], pose: RobotPose) -> None:
