@@ -24,11 +24,12 @@ class _Core:
     """What `observe_viewpoint` reads of a MapperCore: site, target, occupancy frame, score map."""
 
     def __init__(self, site: str) -> None:
-        self.site, self.target = site, "toilet"
+        self.site, self.target, self.episode_id = site, "toilet", "ep-0"
         frame = GridFrame(0.0, 0.0, 0.05, 80, 120)
         values = np.zeros((80, 120), dtype=np.float32)
         values[:, 60:] = 0.5
-        self.occupancy = type("Occupancy", (), {"frame": frame})()
+        self.occupancy = type("Occupancy", (), {"frame": frame, "logodds": np.zeros((80, 120), np.float32),
+                                                "observed": np.zeros((80, 120), bool)})()
         self.score_map = type("ScoreMap", (), {"fused": lambda self: values})()
 
 

@@ -89,6 +89,34 @@ class MapperCore:
         self.ranker_failures = 0
         self._pending: dict[str, _Pending] = {}
         self._state: MapState | None = None
+        self.seeded_cells = 0
+        """Known cells of the site map this episode started from (0: an empty grid)."""
+
+    # -- the site map ------------------------------------------------------------------------------
+    def seed_map(self, frame: GridFrame, logodds: np.ndarray) -> None:
+        """Start from a prior occupancy (MRID's site map: `frame` at this map's resolution, its
+        log-odds): the grid grows to hold it and every cell this episode has not observed takes
+        the prior (`OccupancyGrid.seed`; the first live observation of a cell replaces it).
+        Raises ContractError for a prior of another resolution or shape (nothing changes)."""
+        res = self.config.resolution_m
+        if not math.isclose(frame.resolution, res, rel_tol=1e-6):
+            raise ContractError(f"site map at {frame.resolution} m, this map at {res} m")
+        if logodds.shape != (frame.rows, frame.cols):
+            raise ContractError(f"site map of {logodds.shape} cells on a grid of {(frame.rows, frame.cols)}")
+        if frame.rows == 0 or frame.cols == 0:
+            return
+        self._grow((frame.origin_x, frame.origin_z, frame.origin_x + frame.cols * res,
+                    frame.origin_z + frame.rows * res))
+        own: GridFrame = self.occupancy.frame  # type: ignore[assignment]
+        prior = np.zeros(self.occupancy.shape, dtype=np.float32)
+        r = round((frame.origin_z - own.origin_z) / res)
+        c = round((frame.origin_x - own.origin_x) / res)
+        prior[r:r + frame.rows, c:c + frame.cols] = logodds
+        self.occupancy.seed(prior)
+        self.seeded_cells = int(np.count_nonzero(logodds))
+        if self.viewpoints:
+            self._update_frontiers()
+        self._state = None
 
     # -- viewpoints --------------------------------------------------------------------------------
     def integrate(self, views: ViewsMessage, detections: DetectionsMessage | None) -> list[RankRequest]:

@@ -151,16 +151,32 @@ def disc_cells(frame: GridFrame, x: float, z: float, radius: float) -> tuple[np.
 
 class OccupancyGrid:
     """Log-odds occupancy over a growing grid, plus the bumper contacts (occupied for good:
-    the camera cannot see what the bumper felt, e.g. a low footstool, so no free ray may erase it)."""
+    the camera cannot see what the bumper felt, e.g. a low footstool, so no free ray may erase it).
+
+    `observed` marks the cells this episode's views have updated. A grid seeded with a prior
+    (the site map, `seed`) holds the prior's log-odds in the other cells: the first time a view
+    updates a cell, the prior is dropped and the live evidence alone decides (things that moved
+    are where the robot sees them now). Without a prior, every unobserved cell is 0 and the mask
+    changes nothing."""
 
     def __init__(self, config: MapperConfig, frame: GridFrame | None = None,
-                 logodds: np.ndarray | None = None, contact: np.ndarray | None = None) -> None:
+                 logodds: np.ndarray | None = None, contact: np.ndarray | None = None,
+                 observed: np.ndarray | None = None) -> None:
         self.config = config
         self.frame = frame
         shape = (frame.rows, frame.cols) if frame else (0, 0)
         self.logodds = logodds if logodds is not None else np.zeros(shape, dtype=np.float32)
         self.contact = contact if contact is not None else np.zeros(shape, dtype=bool)
+        self.observed = observed if observed is not None else self.logodds != 0
         self._states: np.ndarray | None = None
+
+    def seed(self, prior: np.ndarray) -> None:
+        """Start from a prior over the current frame (the site map pasted on it): every cell not
+        yet observed by this episode takes the prior's log-odds (clipped to this grid's range)."""
+        assert self.frame is not None and prior.shape == self.shape
+        clipped = np.clip(prior, self.config.logodds_min, self.config.logodds_max).astype(np.float32)
+        self.logodds = np.where(self.observed, self.logodds, clipped)
+        self._states = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -181,6 +197,7 @@ class OccupancyGrid:
         shape = (self.frame.rows, self.frame.cols)
         self.logodds = regrid(self.logodds, offset, shape, 0.0)
         self.contact = regrid(self.contact, offset, shape, False)
+        self.observed = regrid(self.observed, offset, shape, False)
         self._states = None
         return offset
 
@@ -201,6 +218,9 @@ class OccupancyGrid:
         inside = (rows >= 0) & (rows < frame.rows) & (cols >= 0) & (cols < frame.cols)
         occupied[rows[inside], cols[inside]] = True
         free &= ~occupied
+        first = (free | occupied) & ~self.observed
+        self.logodds[first] = 0.0  # a prior's value gives way to the first live observation
+        self.observed |= free | occupied
         self.logodds[free] += np.float32(config.logodds_miss)
         self.logodds[occupied] += np.float32(config.logodds_hit)
         np.clip(self.logodds, config.logodds_min, config.logodds_max, out=self.logodds)

@@ -13,6 +13,8 @@ over HTTP, snapshots in Redis.
 - MRID (`lgr_mapper.mrid`): every viewpoint of an episode whose target feedback named a site is
   fed into that site's memory (after the map, so a slow memory never delays the map); the
   queryables `lgr/{r}/mapper/{recall,absent,qom}` and, with a port, the HTTP API answer from it.
+  The target feedback of such an episode starts its grid from the site's map (`Mrid.seed`), and
+  every viewpoint merges the episode's map back into it, exactly as the in-process evaluation.
   The memory lives in Redis under `lgr:mrid:` with `LGR_REDIS_URL`, in this process without.
 """
 
@@ -134,7 +136,11 @@ class RobotMapper:
             feedback = item.feedback
             if (self.core is None or self.core.episode_id != feedback.episode_id) and feedback.target is None:
                 raise EpisodeError(f"no map of episode {feedback.episode_id!r} for robot {self.robot_id!r}")
-            item.answer.set_result(self._core_for(feedback.episode_id).feedback(feedback))
+            core = self._core_for(feedback.episode_id)
+            state = core.feedback(feedback)
+            if feedback.site is not None and core.viewpoints == 0:
+                state = await self.service.seed(core)
+            item.answer.set_result(state)
         self._dirty = True
 
     def _core_for(self, episode_id: str) -> MapperCore:
@@ -255,6 +261,17 @@ class MapperService:
         except Exception:
             self.counters.inc("mrid_failures")
             log.exception("MRID could not take viewpoint %d of %s", views.viewpoint, views.episode_id)
+
+    async def seed(self, core: MapperCore) -> MapState:
+        """A site episode starts from the site's map (MRID, memory on); a failure is counted and
+        the episode starts with an empty grid."""
+        if self.mrid is not None:
+            try:
+                await self.mrid.seed(core)
+            except Exception:
+                self.counters.inc("mrid_failures")
+                log.exception("MRID could not seed the map of %s", core.episode_id)
+        return core.state()
 
     async def close(self) -> None:
         for task in list(self._tasks):

@@ -53,6 +53,8 @@ class MapperSettings(LgrSettings):
     mapper_mrid_negative_range_m: Annotated[float, Field(gt=0)] = _M.negative_range_m
     mapper_mrid_occlusion_margin_m: Annotated[float, Field(ge=0)] = _M.occlusion_margin_m
     mapper_mrid_min_score: Annotated[float, Field(ge=0, le=1)] = _M.min_score
+    mapper_mrid_site_map: bool = _M.site_map
+    mapper_mrid_site_map_max_cells: Annotated[int, Field(ge=1)] = _M.site_map_max_cells
 
     mapper_resolution_m: float = _D.resolution_m
     mapper_obstacle_min_height_m: float = _D.obstacle_min_height_m

@@ -51,6 +51,9 @@ class CoreSnapshot(Message):
     grid_info: GridInfo | None
     logodds: EncodedArray
     contact: EncodedArray
+    observed: EncodedArray | None = None
+    """The cells this episode's views updated (absent in older snapshots: the non-zero cells)."""
+    seeded_cells: int = 0
     score_map: EncodedArray
     score_weights: EncodedArray | None = None
     """The score map's ranking counts (absent in snapshots of older versions: zeros)."""
@@ -72,6 +75,7 @@ def dump(core: MapperCore) -> bytes:
         grid_info=frame.info() if frame is not None else None,
         logodds=EncodedArray.from_numpy(core.occupancy.logodds),
         contact=EncodedArray.from_numpy(core.occupancy.contact.astype(np.uint8)),
+        observed=EncodedArray.from_numpy(core.occupancy.observed.astype(np.uint8)), seeded_cells=core.seeded_cells,
         score_map=EncodedArray.from_numpy(core.score_map.values),
         score_weights=EncodedArray.from_numpy(core.score_map.weights),
         frontiers=[FrontierRecord(id=f.id, cells=EncodedArray.from_numpy(f.cells), centroid_xz=f.centroid_xz,
@@ -94,7 +98,10 @@ def load(data: bytes) -> MapperCore:
     core = MapperCore(config, s.robot_id, s.episode_id, target=s.target)
     core.site = s.site
     frame = GridFrame.from_info(s.grid_info) if s.grid_info is not None else None
-    core.occupancy = OccupancyGrid(config, frame, s.logodds.to_numpy().copy(), s.contact.to_numpy().astype(bool))
+    observed = s.observed.to_numpy().astype(bool) if s.observed is not None else None
+    core.occupancy = OccupancyGrid(config, frame, s.logodds.to_numpy().copy(), s.contact.to_numpy().astype(bool),
+                                   observed)
+    core.seeded_cells = s.seeded_cells
     values = s.score_map.to_numpy().copy()
     weights = s.score_weights.to_numpy().copy() if s.score_weights is not None else np.zeros_like(values)
     core.score_map = ScoreMap(values, weights, fusion=config.score_fusion)

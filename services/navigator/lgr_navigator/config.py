@@ -43,6 +43,9 @@ class NavigatorConfig:
     memory_look_m: float = 2.0
     """A remembered place is looked at from this far (a viewpoint on the way to it); not seen
     from there, it is reported absent."""
+    memory_look_min_m: float = 1.0
+    """A lookout chosen on the map (in sight of the place) is at least this far from it (plus the
+    place's extent): nearer, a low object falls below the camera's view."""
     memory_looks: int = 2
     """Looks (viewpoints in range and in sight) without detecting the target before a remembered
     place is reported absent."""
@@ -104,9 +107,9 @@ class NavigatorConfig:
         if not self.verify_distances_m or any(d <= 0 for d in self.verify_distances_m) or \
                 list(self.verify_distances_m) != sorted(self.verify_distances_m, reverse=True):
             raise ValueError(f"verify_distances_m must be positive and decreasing, got {self.verify_distances_m}")
-        if not 0 <= self.memory_min_confidence <= 1 or self.memory_look_m <= 0 or self.memory_attempts < 0 or self.memory_looks < 1 \
+        if not 0 <= self.memory_min_confidence <= 1 or not 0 < self.memory_look_min_m < self.memory_look_m or self.memory_attempts < 0 or self.memory_looks < 1 \
                 or self.memory_max_viewpoints < 1:
-            raise ValueError("need 0 <= memory_min_confidence <= 1, memory_look_m > 0, memory_attempts >= 0, "
+            raise ValueError("need 0 <= memory_min_confidence <= 1, 0 < memory_look_min_m < memory_look_m, memory_attempts >= 0, "
                              "memory_max_viewpoints >= 1")
         if self.target_margin_m >= self.success_distance_m:
             raise ValueError("target_margin_m must be smaller than success_distance_m")

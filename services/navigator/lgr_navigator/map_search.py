@@ -5,7 +5,10 @@ The navigator asks MRID once per episode (`episode.py`); with a confident answer
 `MapSearch`, which orders the remembered places (nearest first, straight-line, among those
 confident enough) and tracks the one being tried:
 
-- the subgoal is a *lookout* of the place: `memory_look_m` from it towards the camera that last
+- the subgoal is a *lookout* of the place: the reachable cell nearest the robot between
+  `memory_look_min_m` and `memory_look_m` from the place from which the place is in sight on the
+  map (`in_sight`; with the site's map most of the house is known at the start); while there is
+  none, the point `memory_look_m` from the place towards the camera that last
   saw it (the side it was visible from: through a wall it would not be; close enough for the
   detector, far enough that a low or a wall-mounted object is inside the camera's field of
   view), the nearest reachable cell within `LOOKOUT_RADIUS_M` of that point; while none is
@@ -55,6 +58,23 @@ def in_sight(grid: np.ndarray, frame: GridFrame, eye: tuple[float, float], place
     return bool((grid[rows, cols] == CellState.FREE).all())
 
 
+def in_sight_from(grid: np.ndarray, frame: GridFrame, eyes: np.ndarray, place: tuple[float, float],
+                  short_m: float) -> np.ndarray:
+    """`in_sight` for many eyes ((N, 2) world x, z) at once: a boolean per eye."""
+    if len(eyes) == 0:
+        return np.zeros(0, dtype=bool)
+    offset = np.asarray(place, dtype=np.float64)[None, :] - eyes
+    length = np.hypot(offset[:, 0], offset[:, 1])
+    reach = length - short_m
+    steps = max(int(reach.max() / (frame.resolution / 2)), 1)
+    t = np.linspace(0.0, 1.0, steps + 1)[None, :] * (np.maximum(reach, 0.0) / np.maximum(length, 1e-9))[:, None]
+    rows, cols = frame.to_cell(eyes[:, :1] + t * offset[:, :1], eyes[:, 1:] + t * offset[:, 1:])
+    inside = (rows >= 0) & (rows < frame.rows) & (cols >= 0) & (cols < frame.cols)
+    free = np.zeros(rows.shape, dtype=bool)
+    free[inside] = grid[rows[inside], cols[inside]] == CellState.FREE
+    return free.all(axis=1)
+
+
 LOOKOUT_RADIUS_M = 0.5
 """The robot looks from a reachable cell this close to the lookout point."""
 
@@ -76,6 +96,9 @@ class MapSearch:
     gave_up: list[int] = field(default_factory=list)
     remembered: list[RememberedObject] = field(default_factory=list)
     """Every confident place at the start (what `supports` compares detections with)."""
+    sighted: tuple[float, float] | None = None
+    """A lookout chosen on the map (`Navigator._sighted_lookout`: a reachable cell from which
+    the place is in sight), used instead of the camera-side point while set."""
 
     @classmethod
     def start(cls, config: NavigatorConfig, objects: list[RememberedObject], xz: tuple[float, float]) -> MapSearch:
@@ -99,6 +122,8 @@ class MapSearch:
         """Where to look at the active place from: `memory_look_m` from it towards the camera
         that last saw it there (that side had it in view; through a wall, the other would not)."""
         assert self.active is not None
+        if self.sighted is not None:
+            return self.sighted
         place = self.place_xz
         if not self.active.views:
             return place
@@ -169,7 +194,7 @@ class MapSearch:
         self.places = []
 
     def _next(self) -> None:
-        self.active, self.viewpoints_on_place, self.failed_looks = None, 0, 0
+        self.active, self.viewpoints_on_place, self.failed_looks, self.sighted = None, 0, 0, None
         if self.places and self.tries < self.config.memory_attempts:
             self.active = self.places.pop(0)
             self.tries += 1

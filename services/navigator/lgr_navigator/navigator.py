@@ -31,7 +31,7 @@ from lgr_common.messages.navigation import StopReason
 
 from lgr_navigator.config import NavigatorConfig
 from lgr_navigator.costmap import CostMap, disk_cells
-from lgr_navigator.map_search import LOOKOUT_RADIUS_M, MapSearch, in_sight
+from lgr_navigator.map_search import LOOKOUT_RADIUS_M, MapSearch, in_sight, in_sight_from
 from lgr_navigator.planning import Cell, DistanceField, GridPlanner, Path, simplify
 from lgr_navigator.policies import Candidate, PolicyContext, SubgoalPolicy
 
@@ -225,6 +225,10 @@ class Navigator:
                         field_: DistanceField) -> Subgoal | None:
         """To the lookout of the remembered place (`MapSearch.lookout_xz`); while no cell near
         it is reachable on the map, the frontier that best approaches it."""
+        sighted = self._sighted_lookout(search, costmap, field_)
+        if sighted is not None:
+            search.sighted = costmap.world(sighted)
+            return self._subgoal("recall", sighted, costmap, field_.path_to(sighted), None)
         x, z = search.lookout_xz
         lookout = ObjectInstance(id=search.as_instance().id, label=self.target, position=(x, 0.0, z), count=1,
                                  score=1.0, first_viewpoint=0, last_viewpoint=0)
@@ -236,6 +240,31 @@ class Navigator:
                 goal = (int(rows[i]), int(cols[i]))
                 return self._subgoal("recall", goal, costmap, field_.path_to(goal), None)
         return self._approach([lookout], candidates, costmap, field_)
+
+    def _sighted_lookout(self, search: MapSearch, costmap: CostMap, field_: DistanceField) -> Cell | None:
+        """The reachable cell nearest the robot between `memory_look_min_m` (plus the place's
+        extent) and `memory_look_m` from the active place, from which the place is in sight on
+        the map; None when none is (yet)."""
+        assert search.active is not None
+        place, extent = search.place_xz, search.active.extent_m
+        rows, cols = disk_cells(costmap.frame, place[0], place[1], self.config.memory_look_m)
+        if not len(rows):
+            return None
+        xs, zs = costmap.frame.to_world(rows, cols)
+        costs = field_.dist[rows, cols]
+        keep = np.isfinite(costs) & (np.hypot(xs - place[0], zs - place[1]) >= self.config.memory_look_min_m + extent)
+        if not keep.any():
+            return None
+        assert self._state is not None
+        grid = self._state.grid.to_numpy()
+        candidates = np.flatnonzero(keep)
+        seen = in_sight_from(grid, costmap.frame, np.stack([xs[candidates], zs[candidates]], axis=1), place,
+                             extent + 0.1)
+        if not seen.any():
+            return None
+        sighted = candidates[seen]
+        i = sighted[int(np.argmin(costs[sighted]))]
+        return int(rows[i]), int(cols[i])
 
     def replan(self, subgoal: Subgoal, pose: RobotPose) -> Decision:
         """After a bumper stop: the same goal from the new pose, around the new contact."""

@@ -30,6 +30,7 @@ class NavigatorSettings(LgrSettings):
     navigator_lookout_spacing_m: Annotated[float, Field(gt=0)] | None = _DEFAULTS.lookout_spacing_m
     navigator_memory_min_confidence: Annotated[float, Field(ge=0, le=1)] = _DEFAULTS.memory_min_confidence
     navigator_memory_look_m: Annotated[float, Field(gt=0)] = _DEFAULTS.memory_look_m
+    navigator_memory_look_min_m: Annotated[float, Field(gt=0)] = _DEFAULTS.memory_look_min_m
     navigator_memory_looks: Annotated[int, Field(ge=1)] = _DEFAULTS.memory_looks
     navigator_memory_attempts: Annotated[int, Field(ge=0)] = _DEFAULTS.memory_attempts
     navigator_memory_max_viewpoints: Annotated[int, Field(ge=1)] = _DEFAULTS.memory_max_viewpoints

@@ -101,6 +101,8 @@ class InProcessRobot:
         self._room_ranker = None  # built on the first room-oracle request
         self._room_lock = asyncio.Lock()
         self.mrid = mrid
+        self.last_memory_tries: int | None = None
+        """The last episode's `NavigateResult.memory_tries` (for sequence records)."""
         self.memory_time_s = 0.0
         """Added to each viewpoint's simulated time for MRID's clock (set per query by sequences.py)."""
 
@@ -242,7 +244,11 @@ class InProcessRobot:
                 raise EpisodeError(f"feedback for episode {feedback.episode_id!r} before its target")
             self.core = MapperCore(self.mapper_config, self.robot_id, feedback.episode_id, target=feedback.target)
             self.core.on_pose(self.simulator.pose_message())
-        return self.core.feedback(feedback)
+        state = self.core.feedback(feedback)
+        if self.mrid is not None and feedback.site is not None and self.core.viewpoints == 0:
+            await self.mrid.seed(self.core)  # the site's map (memory on), as the mapper service does
+            state = self.core.state()
+        return state
 
     # -- MemoryPort (MRID) ------------------------------------------------------------------------
     async def recall(self, query: RecallQuery) -> RecallResult:
@@ -263,8 +269,10 @@ class InProcessRobot:
     async def navigate(self, command: NavigateCommand) -> NavigateResult:
         from lgr_navigator.episode import run_episode
 
-        return await run_episode(command, self, self, self.navigator_config,
-                                 memory=self if self.mrid is not None else None)
+        result = await run_episode(command, self, self, self.navigator_config,
+                                   memory=self if self.mrid is not None else None)
+        self.last_memory_tries = result.memory_tries
+        return result
 
     async def judge(self, query: JudgeQuery) -> JudgeResult:
         return self.simulator.judge(query)

@@ -92,6 +92,10 @@ class EpisodeRecord:
     robot: str | None = None
     moved: int | None = None
     """Objects moved since the previous query of the sequence."""
+    memory_tries: int | None = None
+    """Remembered places the map-based search tried (0: MRID had no confident answer)."""
+    site_map_cells: int | None = None
+    """Known cells of the site map the episode started from (0: an empty grid)."""
 
     def to_json(self) -> dict:
         return asdict(self)

@@ -18,11 +18,12 @@ setting and policy, so they are compared pairwise:
 
 `--memory on`: every query names the sequence's site (`{house}-s{seed}-q{sequence}`), a fresh,
 empty MRID memory at the start of each sequence (`lgr_mapper.mrid.Mrid` over an in-memory store,
-the same class the mapper service runs over Redis): the robots feed it with every viewpoint and
-ask it first (map-based search, then LGR). `--memory off`: no site, LGR alone (today's episode).
+the same class the mapper service runs over Redis, configured from the same `LGR_MAPPER_MRID_*`
+settings): the robots feed it with every viewpoint and ask it first (map-based search, then LGR),
+and every query starts from the site's map the earlier ones built (`LGR_MAPPER_MRID_SITE_MAP`). `--memory off`: no site, LGR alone (today's episode).
 
 Writes `DIR/results.json` (every episode, with `query_index`, `sequence`, `memory`, `robot`,
-`found_by`, `moved`; the summary by memory and query index; memory's paired gain over queries
+`found_by`, `moved`, `memory_tries`, `site_map_cells`; the summary by memory and query index; memory's paired gain over queries
 2…N) and `DIR/summary.md`. In-process only.
 """
 
@@ -97,13 +98,15 @@ async def run_sequence(queries: list[Query], robots: list, policy: str, memory: 
     """One sequence with one memory setting; `robots` are `InProcessRobot`s taking turns."""
     from lgr_common.store import MemoryStore
     from lgr_mapper.mrid import Mrid
+    from lgr_mapper.settings import MapperSettings
 
-    mrid = Mrid(MemoryStore()) if memory else None
+    mrid = Mrid(MemoryStore(), MapperSettings.load().mrid_config()) if memory else None
     records = []
     for query in queries:
         robot = robots[(query.index - 1) % len(robots)]
         robot.mrid = mrid
         robot.memory_time_s = (query.index - 1) * HOUR_S
+        robot.last_memory_tries = None
         task = EpisodeTask(query.spec, query.layout, policy, seed, max_viewpoints, max_distance_m,
                            site=query.site if memory else None)
         try:
@@ -111,8 +114,11 @@ async def run_sequence(queries: list[Query], robots: list, policy: str, memory: 
         except Exception as exc:  # a bug in one query is recorded as its error; the run goes on
             log.exception("query %s failed", task.episode_id)
             record = EpisodeRecord.failed(task, f"{type(exc).__name__}: {exc}")
+        core = robot.core if robot.core is not None and robot.core.episode_id == task.episode_id else None
         records.append(dataclasses.replace(record, query_index=query.index, sequence=query.sequence,
-                                           memory=memory, robot=robot.robot_id, moved=query.moved))
+                                           memory=memory, robot=robot.robot_id, moved=query.moved,
+                                           memory_tries=robot.last_memory_tries,
+                                           site_map_cells=core.seeded_cells if core is not None else None))
     return records
 
 

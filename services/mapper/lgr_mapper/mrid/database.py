@@ -7,6 +7,13 @@ queryables are thin adapters over its four calls:
     await mrid.recall(RecallQuery) -> RecallResult
     await mrid.absent(AbsenceReport) -> RecallResult
     await mrid.qom(QomQuery) -> Qom
+    await mrid.seed(core)                                                      # a site episode's start
+
+Each site is also a map (`map/{site}`, `site_map.py`): the occupancy every episode there mapped,
+merged. `seed` starts a new episode's grid from it; `observe_viewpoint` merges the episode's
+observed cells back after every viewpoint (idempotent). A stored map that is corrupt, of another
+resolution or shape is logged and counted (`mrid_site_map_failures{reason}`), the episode starts
+with an empty grid and its merge replaces the bad record.
 
 Each site is one record (`site/{site}`: its items and, per type, the last LGR layer), loaded
 the first time the site is named and written back after every change. The process keeps the
@@ -45,6 +52,8 @@ from lgr_common.store import Store, StoreUnavailable
 
 from lgr_mapper.mrid.memory import MridConfig, SiteMemory, canonical_label, observation_of
 from lgr_mapper.mrid.qom import LgrLayer, pool, qom
+from lgr_mapper.mrid import site_map as sitemap
+from lgr_mapper.mrid.site_map import SiteMap, SiteMapError, SiteMapRecord
 
 log = logging.getLogger(__name__)
 
@@ -82,6 +91,8 @@ class Mrid:
         self._sites: dict[str, SiteMemory] = {}
         self._lgr: dict[str, dict[str, LgrLayer]] = {}
         self._locks: dict[str, asyncio.Lock] = {}
+        self._maps: dict[str, SiteMap | None] = {}
+        self._map_episodes: dict[str, list[str]] = {}
 
     # -- the four calls ---------------------------------------------------------------------------
     async def observe(self, site: str, views: ViewsMessage, detections: DetectionsMessage | None, time: float,
@@ -114,6 +125,96 @@ class Mrid:
         frame = core.occupancy.frame
         score_map = (frame, core.score_map.fused()) if frame is not None and core.target is not None else None
         await self.observe(core.site, views, detections, time, target=core.target, score_map=score_map)
+        if self.config.site_map and frame is not None:
+            await self.merge_map(core.site, core.episode_id, frame, core.occupancy.logodds, core.occupancy.observed)
+
+    # -- the site map -----------------------------------------------------------------------------
+    async def seed(self, core) -> int:
+        """Start a site episode's grid (a fresh `MapperCore` with a site) from the site's map;
+        returns the known cells it started with (0: no map, the map off, or it was unusable:
+        counted, the episode starts with an empty grid)."""
+        if not self.config.site_map or core.site is None:
+            return 0
+        async with self._lock(core.site):
+            site = await self._load_map(core.site, core.config.resolution_m)
+        if site is None:
+            self.counters.inc("mrid_site_map_seeds", found=False)
+            return 0
+        try:
+            core.seed_map(site.frame, site.logodds)
+        except ContractError as exc:
+            self.counters.inc("mrid_site_map_failures", reason="shape")
+            log.warning("MRID: the map of site %s does not fit episode %s, starting empty: %s", core.site,
+                        core.episode_id, exc)
+            return 0
+        self.counters.inc("mrid_site_map_seeds", found=True)
+        log.info("MRID: episode %s starts from the map of site %s (%d known cells)", core.episode_id, core.site,
+                 core.seeded_cells)
+        return core.seeded_cells
+
+    async def site_map(self, site: str, resolution_m: float) -> SiteMap | None:
+        async with self._lock(site):
+            return await self._load_map(site, resolution_m)
+
+    async def merge_map(self, site: str, episode_id: str, frame: GridFrame, logodds: np.ndarray,
+                        observed: np.ndarray) -> None:
+        """Write an episode's observed cells over the site's map and store it (size-bounded:
+        a map beyond `site_map_max_cells` is not stored, counted `reason=size`)."""
+        async with self._lock(site):
+            current = await self._load_map(site, frame.resolution)
+            try:
+                merged = sitemap.merge(current, frame, logodds, observed)
+            except SiteMapError as exc:
+                self.counters.inc("mrid_site_map_failures", reason="shape")
+                log.warning("MRID: episode %s's grid does not merge into the map of site %s, replacing it: %s",
+                            episode_id, site, exc)
+                merged = sitemap.merge(None, frame, logodds, observed)
+            if merged is None:
+                return
+            episodes = self._map_episodes.setdefault(site, [])
+            if not episodes or episodes[-1] != episode_id:
+                episodes.append(episode_id)
+                del episodes[:-32]
+            try:
+                record = sitemap.encode(site, merged, episodes, self.config.site_map_max_cells)
+            except SiteMapError as exc:
+                self.counters.inc("mrid_site_map_failures", reason="size")
+                log.warning("MRID: the map of site %s is not stored: %s", site, exc)
+                return
+            self._maps[site] = merged
+            try:
+                await self.store.set(self._map_key(site), wire.encode(record), ttl_s=self.ttl_s)
+                self.counters.inc("mrid_site_map_merges")
+            except StoreUnavailable as exc:
+                self.counters.inc("mrid_store_failures", op="save_map")
+                log.warning("MRID: could not save the map of site %s: %s", site, exc)
+
+    @staticmethod
+    def _map_key(site: str) -> str:
+        return f"map/{site}"
+
+    async def _load_map(self, site: str, resolution_m: float) -> SiteMap | None:
+        if site in self._maps:
+            return self._maps[site]
+        site_map = None
+        try:
+            data = await self.store.get(self._map_key(site))
+            if data is not None:
+                record = wire.decode(SiteMapRecord, data)
+                site_map = sitemap.decode(record, resolution_m, self.config.site_map_max_cells)
+                self._map_episodes[site] = list(record.episodes)
+        except StoreUnavailable as exc:
+            self.counters.inc("mrid_store_failures", op="load_map")
+            log.warning("MRID: could not load the map of site %s: %s", site, exc)
+            return None  # not cached: the next episode asks the store again
+        except ContractError as exc:
+            self.counters.inc("mrid_site_map_failures", reason="decode")
+            log.warning("MRID: the stored map of site %s is unreadable, starting empty: %s", site, exc)
+        except SiteMapError as exc:
+            self.counters.inc("mrid_site_map_failures", reason="shape")
+            log.warning("MRID: the stored map of site %s cannot be used, starting empty: %s", site, exc)
+        self._maps[site] = site_map
+        return site_map
 
     async def recall(self, query: RecallQuery) -> RecallResult:
         async with self._lock(query.site):
@@ -195,3 +296,5 @@ class Mrid:
         """Drop what this process holds (the next call reloads from the store)."""
         self._sites.clear()
         self._lgr.clear()
+        self._maps.clear()
+        self._map_episodes.clear()

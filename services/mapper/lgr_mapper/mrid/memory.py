@@ -73,6 +73,11 @@ class MridConfig:
     """Detections below this score are not remembered."""
     max_views: int = 8
     """Viewpoints kept per item (newest)."""
+    site_map: bool = True
+    """Keep the site's occupancy map (`site_map.py`): every episode at the site starts from it
+    and merges what it mapped into it (False: each episode starts with an empty grid)."""
+    site_map_max_cells: int = 4_000_000
+    """Largest site map stored (cells after cropping to the known ones: 100 m x 100 m at 5 cm)."""
 
     def __post_init__(self) -> None:
         for name in ("merge_m", "hit", "negative_range_m", "max_evidence"):
@@ -82,6 +87,8 @@ class MridConfig:
             raise ValueError("miss and absent must be < 0 (they weaken an item)")
         if not self.remove_below < self.hit <= self.max_evidence:
             raise ValueError("need remove_below < hit <= max_evidence (a new item must survive its first sighting)")
+        if self.site_map_max_cells < 1:
+            raise ValueError(f"site_map_max_cells must be >= 1, got {self.site_map_max_cells}")
         if not 0 < self.confident_at < 1 or self.max_views < 1 or self.min_extent_m < 0 or self.occlusion_margin_m < 0:
             raise ValueError("need 0 < confident_at < 1, max_views >= 1, min_extent_m >= 0, occlusion_margin_m >= 0")
 
