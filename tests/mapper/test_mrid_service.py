@@ -9,7 +9,7 @@ import contextlib
 
 from lgr_common import keys
 from lgr_common.bus import Bus
-from lgr_common.messages import AbsenceReport, FrontierFeedback, MapState, Qom, QomQuery, RecallQuery, RecallResult
+from lgr_common.messages import AbsenceReport, CellState, FrontierFeedback, MapState, Qom, QomQuery, RecallQuery, RecallResult
 from lgr_common.metrics import Counters
 from lgr_common.settings import LgrSettings
 from lgr_common.store import MemoryStore
@@ -76,3 +76,22 @@ async def test_one_robot_records_another_recalls_over_zenoh(mesh):
                 site="house-a", type="toilet", object_id=item.id, robot_id="robot2", episode_id="e3", viewpoint=0),
                 RecallResult, timeout_s=5.0)
             assert after.objects == []  # seen once, reported absent: removed
+
+
+async def test_a_site_episode_starts_from_the_map_another_robot_made_over_zenoh(mesh):
+    with FakeRanker() as fake:
+        async with running(mesh, fake) as (bus, mrid):
+            maps = bus.subscribe(keys.map_state(), MapState, latest=False)
+            await viewpoint(bus, maps, "robot1", "e1", site="house-a")
+            for _ in range(50):  # the site map is merged after the map is published
+                if await mrid.site_map("house-a", 0.05) is not None:
+                    break
+                await asyncio.sleep(0.05)
+            start = await bus.query(keys.mapper("feedback", "robot2"),
+                                    FrontierFeedback(episode_id="e2", target="sofa", site="house-a"), MapState,
+                                    timeout_s=5.0)
+            free = int((start.grid.to_numpy() == CellState.FREE).sum())
+            assert start.viewpoint == 0 and free > 1000  # known before robot2's first viewpoint
+            alone = await bus.query(keys.mapper("feedback", "robot3"),
+                                    FrontierFeedback(episode_id="e3", target="sofa"), MapState, timeout_s=5.0)
+            assert alone.grid_info.rows == 0  # no site: an empty grid, as ever

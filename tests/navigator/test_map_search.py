@@ -21,7 +21,9 @@ from lgr_common.messages import (
 )
 from lgr_navigator.config import NavigatorConfig
 from lgr_navigator.episode import run_episode
-from lgr_navigator.map_search import MapSearch, in_sight
+from lgr_navigator.map_search import MapSearch, in_sight, in_sight_from
+from lgr_navigator.navigator import Navigator
+from lgr_navigator.policies import make_policy
 
 from tests.navigator.navigator_world import RES, FakeMapper, FakeSim, map_state, room, target
 
@@ -67,6 +69,37 @@ def test_in_sight_needs_free_cells_all_the_way():
     assert not in_sight(grid, frame, (0.25, 0.5), (2.5, 0.5), short_m=0.3)
     grid[:, 12] = CellState.UNKNOWN  # never seen: not looked at either
     assert not in_sight(grid, frame, (0.25, 0.5), (2.5, 0.5), short_m=0.3)
+
+
+def test_in_sight_from_many_eyes_agrees_with_one_at_a_time():
+    grid = room(20, 40)
+    grid[5:15, 20] = CellState.OCCUPIED  # a wall with gaps above and below
+    grid[2, 5:10] = CellState.UNKNOWN
+    frame = GridFrame(0.0, 0.0, RES, 20, 40)
+    rng = np.random.default_rng(0)
+    eyes = np.column_stack([rng.uniform(0.1, 3.9, 200), rng.uniform(0.1, 1.9, 200)])
+    many = in_sight_from(grid, frame, eyes, (3.0, 1.0), 0.3)
+    assert list(many) == [in_sight(grid, frame, (float(x), float(z)), (3.0, 1.0), 0.3) for x, z in eyes]
+    assert many.any() and not many.all()
+
+
+def test_on_a_known_map_the_lookout_is_the_nearest_cell_in_sight_not_the_camera_side():
+    # The camera that saw the place stood beyond it; on a mapped room (the site map) the robot
+    # looks from its own side instead of driving round the place.
+    grid = room(20, 80)
+    navigator = Navigator(CONFIG, make_policy("nearest", CONFIG), "toilet", "ep")
+    navigator.remember([remembered(3, 6.0, 1.0, camera=(7.8, 1.0))], (0.5, 1.0))
+    pose = RobotPose(x=0.5, z=1.0, yaw_deg=90)
+    decision = navigator.decide(map_state(grid, pose), pose)
+    assert decision.subgoal.kind == "recall"
+    gx, gz = decision.subgoal.goal_xz
+    assert gx < 6.0 and CONFIG.memory_look_min_m + 0.25 <= math.dist((gx, gz), (6.0, 1.0)) <= CONFIG.memory_look_m
+    assert navigator.map_search.lookout_xz == (gx, gz)
+    grid[:, 41] = CellState.OCCUPIED  # a wall between the robot's side and the place: nothing in sight
+    hidden = Navigator(CONFIG, make_policy("nearest", CONFIG), "toilet", "ep")
+    hidden.remember([remembered(3, 6.0, 1.0, camera=(7.8, 1.0))], (0.5, 1.0))
+    assert hidden.decide(map_state(grid, pose), pose).subgoal.kind != "recall"  # unreachable: no sighted cell
+    assert hidden.map_search.sighted is None
 
 
 class FakeMemory:
