@@ -121,8 +121,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             parser.error("--sequence and --robots must be >= 1, --move-prob in [0, 1]")
         if not args.memory_modes or any(m not in ("on", "off") for m in args.memory_modes):
             parser.error(f"--memory: on, off or on,off (got {args.memory!r})")
-        if args.mode != "inprocess" or args.jobs != 1 or args.resume or args.rerun or args.record:
-            parser.error("--sequence runs in process, one job, without --resume, --rerun or --record")
+        if args.mode != "inprocess" or args.jobs != 1 or args.rerun or args.record:
+            parser.error("--sequence runs in process, one job, without --rerun or --record")
     if (args.rerun is not None or args.record is not None) and args.mode == "inprocess" and args.jobs > 1:
         parser.error("--rerun and --record record in-process episodes with --jobs 1 only (or use --mode services)")
     _check_executor(parser, args)

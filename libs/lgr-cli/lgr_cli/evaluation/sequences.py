@@ -24,7 +24,8 @@ and every query starts from the site's map the earlier ones built (`LGR_MAPPER_M
 
 Writes `DIR/results.json` (every episode, with `query_index`, `sequence`, `memory`, `robot`,
 `found_by`, `moved`, `memory_tries`, `site_map_cells`; the summary by memory and query index; memory's paired gain over queries
-2…N) and `DIR/summary.md`. In-process only.
+2…N) and `DIR/summary.md`. In-process only, one job; `--resume` keeps the sequences
+`DIR/episodes.jsonl` holds whole and runs the others (a sequence cut short from its start).
 """
 
 from __future__ import annotations
@@ -122,6 +123,22 @@ async def run_sequence(queries: list[Query], robots: list, policy: str, memory: 
     return records
 
 
+def resumed_sequences(journal: Path, length: int) -> dict[tuple, list[EpisodeRecord]]:
+    """`--resume`: the sequences `journal` holds whole (all `length` queries), by (house,
+    sequence, policy, memory). A sequence is the unit: its later queries depend on the memory
+    its earlier ones built, so one cut short is run again from its first query."""
+    if not journal.is_file():
+        return {}
+    groups: dict[tuple, dict[int, EpisodeRecord]] = {}
+    for line in journal.read_text().splitlines():
+        if line.strip():
+            record = EpisodeRecord(**json.loads(line))
+            key = (record.house, record.sequence, record.policy, record.memory)
+            groups.setdefault(key, {})[record.query_index] = record
+    return {key: [by_index[i] for i in range(1, length + 1)] for key, by_index in groups.items()
+            if set(by_index) == set(range(1, length + 1))}
+
+
 def summarise(records: list[EpisodeRecord]) -> dict:
     """By policy and memory: SPL and success per query index (mean, 95 % bootstrap CI), found_by
     counts; memory on against off, paired over the same queries: per index and over 2…N."""
@@ -204,7 +221,10 @@ async def run(args: argparse.Namespace, command: str) -> dict:
     robots = [InProcessRobot(f"eval{i}") for i in range(args.robots)]
     journal = args.out / "episodes.jsonl"
     args.out.mkdir(parents=True, exist_ok=True)
-    journal.write_text("")
+    done_before = resumed_sequences(journal, args.sequence) if getattr(args, "resume", False) else {}
+    journal.write_text("".join(json.dumps(r.to_json()) + "\n" for group in done_before.values() for r in group))
+    if done_before:
+        log.warning("resuming: %d sequences already done", len(done_before))
     records: list[EpisodeRecord] = []
     try:
         def sample(query: EpisodesQuery) -> list[EpisodeSpec]:
@@ -217,6 +237,10 @@ async def run(args: argparse.Namespace, command: str) -> dict:
                 queries = plan_sequence(house, sequence, args.sequence, args.seed, args.move_prob, sample)
                 for policy in args.policy_list:
                     for memory in modes:
+                        kept = done_before.get((house.stem, sequence, policy, memory))
+                        if kept is not None:
+                            records += kept
+                            continue
                         done = await run_sequence(queries, robots, policy, memory, args.seed, args.max_viewpoints,
                                                   args.max_distance)
                         with journal.open("a") as out:
