@@ -182,3 +182,14 @@ async def test_a_lone_detection_elsewhere_waits_until_the_remembered_place_is_ch
     sim = FakeSim(grid, RobotPose(x=2.0, z=1.0, yaw_deg=90))  # without memory the lone detection wins
     alone = await run_episode(command(site=None), sim, FakeMapper(sim, build), CONFIG)
     assert alone.stop_reason == "target_reached" and math.dist((sim.pose.x, sim.pose.z), (0.6, 1.0)) <= 1.0
+
+
+async def test_a_target_believed_at_once_is_found_by_the_search_that_ran():
+    # Seen once, already nearer than the first verification distance: believed without a second
+    # look; the episode still says which search found it (it used to leave found_by empty).
+    grid = room(20, 80)
+    sim = FakeSim(grid, RobotPose(x=0.5, z=1.0, yaw_deg=90))
+    mapper = FakeMapper(sim, lambda viewpoint, pose, _: map_state(
+        grid, pose, viewpoint=viewpoint, objects=[target("toilet", 1.9, 1.0, count=1)]))
+    result = await run_episode(command(site=None), sim, mapper, CONFIG)
+    assert result.stop_reason == "target_reached" and result.found_by == "lgr"

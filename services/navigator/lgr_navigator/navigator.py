@@ -429,6 +429,9 @@ class Navigator:
         xs, zs = costmap.frame.to_world(subgoal.path.cells[:, 0], subgoal.path.cells[:, 1])
         close = np.flatnonzero(np.hypot(xs - instance.position[0], zs - instance.position[2]) <= distance)
         if len(close) == 0 or close[0] == 0:
+            if self.found_by is None:  # believed at once: the search running now found it
+                search = self.map_search
+                self.found_by = "memory" if search is not None and search.searching else "lgr"
             return subgoal
         self._verifying = _xz(instance)
         # A prefix of a shortest path is the shortest path to its end: same field, same cells.
