@@ -22,7 +22,7 @@ from lgr_mapper import snapshot
 from lgr_mapper.config import MapperConfig
 from lgr_mapper.core import MapperCore
 from lgr_mapper.mrid import Mrid, MridConfig
-from lgr_mapper.mrid.site_map import SiteMap, SiteMapError, decode, encode, merge
+from lgr_mapper.mrid.site_map import SiteMap, SiteMapError, SiteMapRecord, decode, encode, merge
 
 RES = 0.05
 # Two rooms side by side, a door between them (x = 4 wall with a gap at z 1.5..2.5).
@@ -190,8 +190,7 @@ async def test_a_corrupt_or_mismatched_stored_map_is_counted_and_the_episode_sta
     mrid = Mrid(store, counters=counters)
     core = await _episode(mrid, "e1", 2.0, 2.0)
     assert core.seeded_cells == 0 and counters.get("mrid_site_map_failures", reason="decode") == 1
-    good = wire.decode(__import__("lgr_mapper.mrid.site_map", fromlist=["SiteMapRecord"]).SiteMapRecord,
-                       await store.get("map/house-a"))  # the episode's merge replaced the bad record
+    good = wire.decode(SiteMapRecord, await store.get("map/house-a"))  # the merge replaced the bad record
     assert good.episodes == ["e1"]
     coarse = MapperCore(MapperConfig(resolution_m=0.1), "robot0", "e2", target="toilet")
     coarse.feedback(FrontierFeedback(episode_id="e2", target="toilet", site="house-a"))
