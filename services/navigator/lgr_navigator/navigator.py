@@ -35,10 +35,10 @@ from lgr_common.messages.navigation import StopReason
 
 from lgr_navigator.commitment import SubgoalCommitment
 from lgr_navigator.config import NavigatorConfig
-from lgr_navigator.costmap import CostMap
+from lgr_navigator.costmap import CostMap, disk_cells
 from lgr_navigator.lookouts import Lookouts
-from lgr_navigator.map_search import LOOKOUT_RADIUS_M, MapSearch, in_sight
-from lgr_navigator.planning import GridPlanner
+from lgr_navigator.map_search import LOOKOUT_RADIUS_M, MapSearch, in_sight, in_sight_from
+from lgr_navigator.planning import Cell, GridPlanner
 from lgr_navigator.policies import PolicyContext, ReachableFrontier, SubgoalPolicy
 from lgr_navigator.reach import XZ, ReachMap, Subgoal, SubgoalKind, subgoal_along
 from lgr_navigator.target_belief import TargetBelief, is_target, xz_of
@@ -196,6 +196,32 @@ class Navigator:
         return Decision(subgoal=reach.subgoal("frontier", chosen.goal, chosen.frontier.id), unreachable=unreachable,
                         absent=absent)
 
+    def _sighted_lookout(self, search: MapSearch, reach: ReachMap) -> Cell | None:
+        """The reachable cell nearest the robot between `memory_look_min_m` (plus the place's
+        extent) and `memory_look_m` from the active place, from which the place is in sight on
+        the map; None when none is (yet)."""
+        assert search.active is not None
+        place, extent = search.place_xz, search.active.extent_m
+        frame = reach.costmap.frame
+        rows, cols = disk_cells(frame, place[0], place[1], self.config.memory_look_m)
+        if not len(rows):
+            return None
+        xs, zs = frame.to_world(rows, cols)
+        costs = reach.distances.dist[rows, cols]
+        keep = np.isfinite(costs) & (np.hypot(xs - place[0], zs - place[1]) >= self.config.memory_look_min_m + extent)
+        if not keep.any():
+            return None
+        assert self._state is not None
+        grid = self._state.grid.to_numpy()
+        candidates = np.flatnonzero(keep)
+        seen = in_sight_from(grid, frame, np.stack([xs[candidates], zs[candidates]], axis=1), place,
+                             extent + 0.1)
+        if not seen.any():
+            return None
+        sighted = candidates[seen]
+        i = sighted[int(np.argmin(costs[sighted]))]
+        return int(rows[i]), int(cols[i])
+
     def replan(self, subgoal: Subgoal, pose: RobotPose) -> Decision:
         """After a bumper stop: the same goal from the new pose, around the new contact."""
         assert self._state is not None, "replan before decide"
@@ -232,6 +258,9 @@ class Navigator:
         instance = min(targets, key=lambda o: math.dist(xz_of(o), subgoal.goal_xz))
         short = reach.stop_within(subgoal, xz_of(instance), self.belief.verify_distance_m(instance))
         if short is None:
+            if self.belief.found_by is None:  # believed at once: the search running now found it
+                search = self.map_search
+                self.belief.confirm("memory" if search is not None and search.searching else "lgr")
             return subgoal
         self.belief.verify_at(xz_of(instance))
         return short
@@ -240,6 +269,10 @@ class Navigator:
                         reach: ReachMap) -> Subgoal | None:
         """To the lookout of the remembered place (`MapSearch.lookout_xz`); while no cell near
         it is reachable on the map, the frontier that best approaches it."""
+        sighted = self._sighted_lookout(search, reach)
+        if sighted is not None:
+            search.sighted = reach.costmap.world(sighted)
+            return reach.subgoal("recall", sighted)
         lookout = search.lookout_xz
         goal = reach.nearest_within([lookout], LOOKOUT_RADIUS_M)
         if goal is not None:

@@ -83,7 +83,8 @@ def _record_class() -> type:
     measured = [(m.name, m.kind) if m.required else (m.name, m.kind, field(default=None)) for m in MEASURES.values()]
     sequence = [("query_index", int | None, field(default=None)), ("sequence", int | None, field(default=None)),
                 ("memory", bool | None, field(default=None)), ("robot", str | None, field(default=None)),
-                ("moved", int | None, field(default=None))]
+                ("moved", int | None, field(default=None)), ("memory_tries", int | None, field(default=None)),
+                ("site_map_cells", int | None, field(default=None))]
     record = make_dataclass("EpisodeRecord", [("house", str), ("episode", str), ("policy", str), ("target", str),
                                               *measured, *sequence],
                             frozen=True, namespace={"to_json": _to_json, "failed": classmethod(_failed)})
@@ -94,8 +95,10 @@ def _record_class() -> type:
 RECORD_DOC = """One line of results.json: the episode (house, episode, policy, target), every registered
 measure (DESIGN §7: success, SPL, ...; why it stopped; `found_by`: `memory` or `lgr`, which search
 found the target), and, set by `--sequence` runs (sequences.py, None otherwise), `query_index`
-(1-based position of the query in its sequence), `sequence`, `memory`, `robot` and `moved`
-(objects moved since the previous query of the sequence)."""
+(1-based position of the query in its sequence), `sequence`, `memory`, `robot`, `moved`
+(objects moved since the previous query of the sequence), `memory_tries` (remembered places the
+map-based search tried; 0: MRID had no confident answer) and `site_map_cells` (known cells of the
+site map the episode started from; 0: an empty grid)."""
 EpisodeRecord = _record_class()
 
 

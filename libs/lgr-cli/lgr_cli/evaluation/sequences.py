@@ -18,12 +18,14 @@ setting and policy, so they are compared pairwise:
 
 `--memory on`: every query names the sequence's site (`{house}-s{seed}-q{sequence}`), a fresh,
 empty MRID memory at the start of each sequence (`lgr_mapper.mrid.Mrid` over an in-memory store,
-the same class the mapper service runs over Redis): the robots feed it with every viewpoint and
-ask it first (map-based search, then LGR). `--memory off`: no site, LGR alone (today's episode).
+the same class the mapper service runs over Redis, configured from the same `LGR_MAPPER_MRID_*`
+settings): the robots feed it with every viewpoint and ask it first (map-based search, then LGR),
+and every query starts from the site's map the earlier ones built (`LGR_MAPPER_MRID_SITE_MAP`). `--memory off`: no site, LGR alone (today's episode).
 
 Writes `DIR/results.json` (every episode, with `query_index`, `sequence`, `memory`, `robot`,
-`found_by`, `moved`; the summary by memory and query index; memory's paired gain over queries
-2…N) and `DIR/summary.md`. In-process only.
+`found_by`, `moved`, `memory_tries`, `site_map_cells`; the summary by memory and query index; memory's paired gain over queries
+2…N) and `DIR/summary.md`. In-process only, one job; `--resume` keeps the sequences
+`DIR/episodes.jsonl` holds whole and runs the others (a sequence cut short from its start).
 """
 
 from __future__ import annotations
@@ -97,13 +99,15 @@ async def run_sequence(queries: list[Query], robots: list, policy: str, memory: 
     """One sequence with one memory setting; `robots` are `InProcessRobot`s taking turns."""
     from lgr_common.store import MemoryStore
     from lgr_mapper.mrid import Mrid
+    from lgr_mapper.settings import MapperSettings
 
-    mrid = Mrid(MemoryStore()) if memory else None
+    mrid = Mrid(MemoryStore(), MapperSettings.load().mrid_config()) if memory else None
     records = []
     for query in queries:
         robot = robots[(query.index - 1) % len(robots)]
         robot.mrid = mrid
         robot.memory_time_s = (query.index - 1) * HOUR_S
+        robot.last_memory_tries = None
         task = EpisodeTask(query.spec, query.layout, policy, seed, max_viewpoints, max_distance_m,
                            site=query.site if memory else None)
         try:
@@ -111,9 +115,28 @@ async def run_sequence(queries: list[Query], robots: list, policy: str, memory: 
         except Exception as exc:  # a bug in one query is recorded as its error; the run goes on
             log.exception("query %s failed", task.episode_id)
             record = EpisodeRecord.failed(task, f"{type(exc).__name__}: {exc}")
+        core = robot.core if robot.core is not None and robot.core.episode_id == task.episode_id else None
         records.append(dataclasses.replace(record, query_index=query.index, sequence=query.sequence,
-                                           memory=memory, robot=robot.robot_id, moved=query.moved))
+                                           memory=memory, robot=robot.robot_id, moved=query.moved,
+                                           memory_tries=robot.last_memory_tries,
+                                           site_map_cells=core.seeded_cells if core is not None else None))
     return records
+
+
+def resumed_sequences(journal: Path, length: int) -> dict[tuple, list[EpisodeRecord]]:
+    """`--resume`: the sequences `journal` holds whole (all `length` queries), by (house,
+    sequence, policy, memory). A sequence is the unit: its later queries depend on the memory
+    its earlier ones built, so one cut short is run again from its first query."""
+    if not journal.is_file():
+        return {}
+    groups: dict[tuple, dict[int, EpisodeRecord]] = {}
+    for line in journal.read_text().splitlines():
+        if line.strip():
+            record = EpisodeRecord(**json.loads(line))
+            key = (record.house, record.sequence, record.policy, record.memory)
+            groups.setdefault(key, {})[record.query_index] = record
+    return {key: [by_index[i] for i in range(1, length + 1)] for key, by_index in groups.items()
+            if set(by_index) == set(range(1, length + 1))}
 
 
 def summarise(records: list[EpisodeRecord]) -> dict:
@@ -198,7 +221,10 @@ async def run(args: argparse.Namespace, command: str) -> dict:
     robots = [InProcessRobot(f"eval{i}") for i in range(args.robots)]
     journal = args.out / "episodes.jsonl"
     args.out.mkdir(parents=True, exist_ok=True)
-    journal.write_text("")
+    done_before = resumed_sequences(journal, args.sequence) if getattr(args, "resume", False) else {}
+    journal.write_text("".join(json.dumps(r.to_json()) + "\n" for group in done_before.values() for r in group))
+    if done_before:
+        log.warning("resuming: %d sequences already done", len(done_before))
     records: list[EpisodeRecord] = []
     try:
         def sample(query: EpisodesQuery) -> list[EpisodeSpec]:
@@ -211,6 +237,10 @@ async def run(args: argparse.Namespace, command: str) -> dict:
                 queries = plan_sequence(house, sequence, args.sequence, args.seed, args.move_prob, sample)
                 for policy in args.policy_list:
                     for memory in modes:
+                        kept = done_before.get((house.stem, sequence, policy, memory))
+                        if kept is not None:
+                            records += kept
+                            continue
                         done = await run_sequence(queries, robots, policy, memory, args.seed, args.max_viewpoints,
                                                   args.max_distance)
                         with journal.open("a") as out:
