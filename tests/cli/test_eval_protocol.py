@@ -14,13 +14,14 @@ import pytest
 from lgr_common.messages import JudgeResult, NavigateResult
 from lgr_common.messages.ranking import RankCandidate, RankRequest
 from lgr_navigator.metrics import EpisodeOutcome, measure
+from lgr_perception.config import NOISE_PRESETS
 
 from lgr_cli.evaluation import bounds
 from lgr_cli.evaluation.episodes import parse_args
 from lgr_cli.evaluation.report import paired, paired_difference, summary_markdown, summarise
 from lgr_cli.evaluation.runner import EpisodeRecord
 from lgr_cli.evaluation.sets import HOUSES_DIR, SETS, generated_id, house_files, overlap
-from lgr_cli.evaluation.variants import Variant, parse_variant
+from lgr_cli.evaluation.variants import NOISES, Variant, parse_variant
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -75,6 +76,13 @@ def test_variant_grammar():
             parse_variant(bad)
     with pytest.raises(ValueError, match="unknown policy"):
         parse_variant("teleport", {"lgr", "random"})
+
+
+def test_variant_noises_are_the_perception_presets():
+    assert set(NOISES) == set(NOISE_PRESETS) and "learned" in NOISES
+    assert parse_variant("lgr-fused+learned") == Variant("lgr-fused", "service", "learned")
+    with pytest.raises(ValueError, match="choose from"):
+        parse_variant("lgr-fused+blurry")
 
 
 # -- success rule -------------------------------------------------------------------------------

@@ -19,9 +19,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from lgr_perception.config import NOISE_PRESETS
+
 from lgr_cli.evaluation.bounds import RANKERS
 
-NOISES = ("default", "perfect")
+NOISES: tuple[str, ...] = tuple(NOISE_PRESETS)
+"""The perception noise presets a variant may name: those of `lgr_perception.config` (one place)."""
 
 
 @dataclass(frozen=True)
