@@ -12,7 +12,8 @@ import torch
 from lgr_cli.evaluation import perception_dataset
 from lgr_cli.evaluation.perception import average_precision
 from lgr_common.messages import HouseRef
-from lgr_common.vocabulary import LABELS
+from lgr_common.geometry import angle_diff_deg
+from lgr_common.vocabulary import LABELS, TARGET_TYPES
 from lgr_perception import LearnedConfig, PerceptionConfig, build_detector
 from lgr_perception.learned.detector import LearnedDetector, load_network, shipped_weights
 from lgr_perception.learned.inputs import CLASSES, SCALE, class_map, downsample_rgb
@@ -186,3 +187,42 @@ def test_the_dataset_reader_refuses_another_vocabulary(dataset, tmp_path):
     (tmp_path / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(ValueError, match="class list"):
         Dataset(tmp_path)
+
+
+def test_target_views_show_the_targets_they_aim_at(tmp_path):
+    manifest = perception_dataset.build([HOUSE], views_per_house=0, seed=0, out=tmp_path, target_views=3)
+    assert manifest["views"] == 3 and manifest["target_views_per_house"] == 3
+    with np.load(tmp_path / manifest["houses"][0]["file"]) as shard:
+        classes = shard["classes"]
+    targets = [CLASSES.index(t) for t in TARGET_TYPES]
+    # each view holds a target, most of the 100 pixels asked for (at 320x240: a quarter here)
+    assert all(np.isin(view, targets).sum() >= 10 for view in classes)
+
+
+def test_target_poses_stay_in_range_and_face_the_target():
+    class Obj:
+        def __init__(self, kind, x, z):
+            self.object_type, self.position, self.instance_id = kind, (x, 0.5, z), 7
+
+    cells = np.array([[0.0, 0.0], [2.0, 0.0], [10.0, 0.0]])
+    poses = perception_dataset.target_poses([Obj("Bed", 0.0, 0.0), Obj("Vase", 2.0, 0.0)], cells, 5,
+                                            np.random.default_rng(0))
+    # only the bed is a target; only the cell 2 m away is 0.8-3 m from it; it lies at -x: heading 270
+    assert len(poses) == 5 and all(i == 7 and (p.x, p.z) == (2.0, 0.0) for p, i in poses)
+    assert all(abs(angle_diff_deg(p.yaw_deg, 270.0)) <= perception_dataset.TARGET_JITTER_DEG for p, _ in poses)
+    assert perception_dataset.target_poses([Obj("Vase", 0.0, 0.0)], cells, 3, np.random.default_rng(0)) == []
+
+
+def test_training_pools_datasets_and_starts_from_given_weights(dataset, weights, tmp_path):
+    out = tmp_path / "b.pt"
+    record = train([dataset, dataset], out, epochs=1, seed=0, batch_size=2, validation=[], init=weights,
+                   max_steps=0)
+    assert record["dataset_views"] == 8 and record["train_views"] == 8 and record["init"]["file"] == str(weights)
+    start, _ = load_network(out)
+    given, _ = load_network(weights)
+    for a, b in zip(start.state_dict().values(), given.state_dict().values()):
+        assert torch.equal(a, b)  # no step taken: the given network, its (tiny) architecture too
+    with pytest.raises(ValueError, match="vocabulary"):
+        bad = tmp_path / "bad.pt"
+        torch.save({"classes": ["background"]}, bad)
+        train(dataset, tmp_path / "c.pt", epochs=1, seed=0, validation=[], init=bad)

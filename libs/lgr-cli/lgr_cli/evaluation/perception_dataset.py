@@ -7,7 +7,12 @@ the `learned` detector, from the *tuning* houses and procedurally generated hous
 A house of the `report` set (`lgr_cli.evaluation.sets`), a real one by its id or a generated one
 by its seed, is refused: the detector is measured on those. Per house, `--views-per-house` robot
 positions are drawn with the seed (`GroundTruth.sample_poses`, reachable cells, uniform yaw) and
-one view is rendered there at the drawn heading. Each house's views go to `DIR/<house id>.npz`
+one view is rendered there at the drawn heading. `--target-views M` adds M views per house
+aimed at the six ObjectNav targets (`target_poses`): a target instance of the house drawn
+uniformly, a reachable cell 0.8-3 m from its centre, the heading towards it give or take 15
+degrees; a draw whose view shows fewer than `TARGET_MIN_PIXELS` of that instance is drawn again
+(at most `TARGET_DRAWS` times, then kept). Random views hold few targets at close range (the
+detector's goal), so these raise their share. Each house's views go to `DIR/<house id>.npz`
 at the network's resolution (`lgr_perception.learned.inputs`): `rgb` (N, h, w, 3) uint8, `depth`
 (N, h, w) float16 metres (NaN = no return), `instances` (N, h, w) uint16 and `classes` (N, h, w)
 uint8 (0 = background, else 1 + index in DETECTABLE_TYPES). `DIR/manifest.json` records the
@@ -22,12 +27,15 @@ import json
 import logging
 import sys
 import time
+import zlib
 from collections import Counter
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
-from lgr_common.messages import HouseRef
+from lgr_common.geometry import heading_of
+from lgr_common.messages import HouseRef, RobotPose
+from lgr_common.vocabulary import TARGET_TYPES
 from lgr_perception.learned.inputs import CLASSES, SCALE, class_map, downsample_nearest, downsample_rgb
 from lgr_simulator.simulator import Simulator
 
@@ -35,6 +43,11 @@ from lgr_cli.evaluation.sets import SETS, generated_house, generated_id, house_f
 
 log = logging.getLogger(__name__)
 FORMAT_VERSION = 1
+TARGET_RANGE_M = (0.8, 3.0)
+TARGET_JITTER_DEG = 15.0
+TARGET_MIN_PIXELS = 100
+"""Pixels of the aimed-at instance (at the camera's 320x240) a target view should show."""
+TARGET_DRAWS = 4
 
 
 def held_out_ids() -> set[str]:
@@ -52,8 +65,30 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
+def target_poses(objects: list, reachable_xz: np.ndarray, count: int, rng: np.random.Generator
+                 ) -> list[tuple[RobotPose, int]]:
+    """`count` (pose, instance id) pairs aimed at target instances (module docstring); [] when the
+    house has no target with a reachable cell in range. `reachable_xz` (N, 2) world cell centres."""
+    targets = [o for o in objects if o.object_type in TARGET_TYPES]
+    candidates = []
+    for obj in targets:
+        d = np.hypot(reachable_xz[:, 0] - obj.position[0], reachable_xz[:, 1] - obj.position[2])
+        cells = np.flatnonzero((d >= TARGET_RANGE_M[0]) & (d <= TARGET_RANGE_M[1]))
+        if len(cells):
+            candidates.append((obj, cells))
+    if not candidates:
+        return []
+    poses = []
+    for _ in range(count):
+        obj, cells = candidates[int(rng.integers(len(candidates)))]
+        x, z = reachable_xz[cells[int(rng.integers(len(cells)))]]
+        yaw = heading_of(obj.position[0] - x, obj.position[2] - z) + rng.uniform(-TARGET_JITTER_DEG, TARGET_JITTER_DEG)
+        poses.append((RobotPose(x=float(x), z=float(z), yaw_deg=round(float(yaw) % 360.0, 3)), obj.instance_id))
+    return poses
+
+
 def build(houses: list[Path], views_per_house: int, seed: int, out: Path,
-          sources: dict[str, str] | None = None) -> dict:
+          sources: dict[str, str] | None = None, target_views: int = 0) -> dict:
     """Render the dataset into `out`; returns the manifest. Raises ValueError for a held-out house."""
     held_out = held_out_ids()
     for path in houses:
@@ -68,10 +103,10 @@ def build(houses: list[Path], views_per_house: int, seed: int, out: Path,
             ref = HouseRef(house_id=path.stem, path=str(path.resolve()))
             house = sim.load_house(ref)
             labels = {obj.instance_id: obj.object_type for obj in house.objects}
-            poses = sim.ground_truth.sample_poses(views_per_house, seed)
+            frames = [sim.render(p.x, p.z, p.yaw_deg) for p in sim.ground_truth.sample_poses(views_per_house, seed)]
+            frames += _target_frames(sim, house, target_views, seed)
             rgb, depth, ids, classes = [], [], [], []
-            for pose in poses:
-                frame = sim.render(pose.x, pose.z, pose.yaw_deg)
+            for frame in frames:
                 small_ids = downsample_nearest(frame.instances)
                 small_classes = class_map(small_ids, labels)
                 rgb.append(downsample_rgb(frame.rgb))
@@ -88,7 +123,7 @@ def build(houses: list[Path], views_per_house: int, seed: int, out: Path,
                                 classes=np.stack(classes))
             tmp.replace(shard)
             entries.append({"house_id": path.stem, "source": (sources or {}).get(path.stem, str(path)),
-                            "digest": house.digest, "views": len(poses), "file": shard.name})
+                            "digest": house.digest, "views": len(frames), "file": shard.name})
             elapsed = time.perf_counter() - started
             total = sum(e["views"] for e in entries)
             print(f"\r[{n + 1}/{len(houses)}] {path.stem}: {total} views, {total / elapsed:.1f} views/s",
@@ -99,6 +134,7 @@ def build(houses: list[Path], views_per_house: int, seed: int, out: Path,
     print(file=sys.stderr)
     manifest = {
         "format_version": FORMAT_VERSION, "seed": seed, "views_per_house": views_per_house,
+        "target_views_per_house": target_views,
         "views": sum(e["views"] for e in entries), "houses": entries,
         "render": {**asdict(sim.config.render), "renderer": renderer, "scale": SCALE},
         "classes": list(CLASSES),
@@ -110,6 +146,29 @@ def build(houses: list[Path], views_per_house: int, seed: int, out: Path,
     return manifest
 
 
+def _target_frames(sim: Simulator, house, count: int, seed: int) -> list:
+    """The frames of `count` target views of the loaded house (module docstring)."""
+    if count <= 0:
+        return []
+    gt = sim.ground_truth
+    rows, cols = np.nonzero(gt.reachable())
+    reachable_xz = np.stack(gt.frame.to_world(rows, cols), axis=1)
+    rng = np.random.default_rng([seed, zlib.crc32(house.digest.encode()), 1])
+    frames = []
+    for _ in range(count):
+        frame = None
+        for _ in range(TARGET_DRAWS):
+            drawn = target_poses(house.objects, reachable_xz, 1, rng)
+            if not drawn:
+                return frames
+            pose, instance = drawn[0]
+            frame = sim.render(pose.x, pose.z, pose.yaw_deg)
+            if int((frame.instances == instance).sum()) >= TARGET_MIN_PIXELS:
+                break
+        frames.append(frame)
+    return frames
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="lgr perception dataset", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -117,12 +176,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", choices=["tuning"], help="add every house of the tuning set")
     parser.add_argument("--generated", default="", help="generator seeds to add, e.g. 100-139,150")
     parser.add_argument("--views-per-house", type=int, default=40)
+    parser.add_argument("--target-views", type=int, default=0,
+                        help="views per house aimed at the six ObjectNav targets, 0.8-3 m away (default 0)")
     parser.add_argument("--seed", type=int, default=0, help="seeds the positions and headings")
     parser.add_argument("--cache", type=Path, default=Path(".cache/houses"), help="where generated houses are written")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
-    if args.views_per_house < 1 or args.seed < 0:
-        parser.error("--views-per-house must be >= 1 and --seed >= 0")
+    if min(args.views_per_house, args.target_views, args.seed) < 0 or args.views_per_house + args.target_views < 1:
+        parser.error("--views-per-house, --target-views and --seed must be >= 0, with at least one view per house")
     logging.basicConfig(level=logging.WARNING)
     try:
         seeds = parse_seeds(args.generated)
@@ -145,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("no houses: give --house, --set tuning or --generated")
     unique = list(dict.fromkeys(p.resolve() for p in houses))
     try:
-        manifest = build(unique, args.views_per_house, args.seed, args.out, sources)
+        manifest = build(unique, args.views_per_house, args.seed, args.out, sources, args.target_views)
     except ValueError as exc:
         print(f"lgr perception dataset: {exc}", file=sys.stderr)
         return 1

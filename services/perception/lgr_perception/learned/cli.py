@@ -1,7 +1,8 @@
 """`lgr perception train`: the command around `lgr_perception.learned.training.train` (see that
 module for the loss, the augmentation, the checkpoints and `--resume`).
 
-    lgr perception train --data DIR --out FILE --epochs E --seed S [--resume] [--batch 16] [--lr 3e-3]
+    lgr perception train --data DIR [--data DIR2 ...] --out FILE --epochs E --seed S [--init WEIGHTS]
+                         [--resume] [--batch 16] [--lr 3e-3]
 
 A progress bar and the epoch records on stderr; the training record (without its history) as one
 JSON line on stdout.
@@ -31,7 +32,10 @@ def _progress(step: int, total: int, loss: float, started: float, epoch: int) ->
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="lgr perception train", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--data", type=Path, required=True, help="a directory of `lgr perception dataset`")
+    parser.add_argument("--data", type=Path, action="append", required=True,
+                        help="a directory of `lgr perception dataset` (repeatable: pooled)")
+    parser.add_argument("--init", type=Path, default=None,
+                        help="start from these weights (a file of this command) instead of a random network")
     parser.add_argument("--out", type=Path, required=True, help="the weights file to write")
     parser.add_argument("--epochs", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
@@ -46,13 +50,16 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.epochs < 1 or args.batch < 1 or args.seed < 0 or args.threads < 1 or not args.lr > 0:
         parser.error("--epochs, --batch and --threads must be >= 1, --seed >= 0, --lr > 0")
-    if not (args.data / "manifest.json").is_file():
-        parser.error(f"--data {args.data}: no manifest.json (make one with `lgr perception dataset`)")
+    for data in args.data:
+        if not (data / "manifest.json").is_file():
+            parser.error(f"--data {data}: no manifest.json (make one with `lgr perception dataset`)")
+    if args.init is not None and not args.init.is_file():
+        parser.error(f"--init {args.init}: no such file")
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="\n%(message)s")
     try:
         record = train(args.data, args.out, args.epochs, args.seed, args.batch, args.lr, args.validation,
                        args.resume, args.checkpoint_every, args.threads, max_steps=args.max_steps,
-                       progress=_progress)
+                       progress=_progress, init=args.init)
     except ValueError as exc:
         print(f"lgr perception train: {exc}", file=sys.stderr)
         return 1

@@ -19,6 +19,7 @@ still separate, float32) with the class list, architecture and training record.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import math
@@ -38,21 +39,24 @@ WEIGHTS_FORMAT = 1
 
 
 class Dataset:
-    """Every view of a dataset directory, in memory at the network's resolution."""
+    """Every view of one or more dataset directories (their houses `houses`, by id, or all), in
+    memory at the network's resolution."""
 
-    def __init__(self, root: Path, houses: list[str] | None = None) -> None:
-        manifest = json.loads((root / "manifest.json").read_text())
-        if list(manifest["classes"]) != list(CLASSES):
-            raise ValueError(f"{root}: the dataset's class list differs from this detector's vocabulary")
-        self.manifest = manifest
-        entries = [e for e in manifest["houses"] if houses is None or e["house_id"] in houses]
-        rgb, depth, classes = [], [], []
-        for entry in entries:
-            with np.load(root / entry["file"]) as shard:
-                rgb.append(shard["rgb"])
-                depth.append(shard["depth"])
-                classes.append(shard["classes"])
-        self.houses = [e["house_id"] for e in entries]
+    def __init__(self, roots: Path | list[Path], houses: list[str] | None = None) -> None:
+        roots = [roots] if isinstance(roots, Path) else list(roots)
+        rgb, depth, classes, self.houses = [], [], [], []
+        for root in roots:
+            manifest = json.loads((root / "manifest.json").read_text())
+            if list(manifest["classes"]) != list(CLASSES):
+                raise ValueError(f"{root}: the dataset's class list differs from this detector's vocabulary")
+            for entry in manifest["houses"]:
+                if houses is not None and entry["house_id"] not in houses:
+                    continue
+                with np.load(root / entry["file"]) as shard:
+                    rgb.append(shard["rgb"])
+                    depth.append(shard["depth"])
+                    classes.append(shard["classes"])
+                self.houses.append(entry["house_id"])
         self.rgb = np.concatenate(rgb) if rgb else np.zeros((0, 120, 160, 3), np.uint8)
         self.depth = np.concatenate(depth) if depth else np.zeros((0, 120, 160), np.float16)
         self.classes = np.concatenate(classes) if classes else np.zeros((0, 120, 160), np.uint8)
@@ -106,28 +110,42 @@ def evaluate(model: SegmentationNet, data: Dataset, batch_size: int = 16) -> dic
             "mean_iou": round(float(iou.mean()) if len(iou) else 0.0, 4)}
 
 
-def train(data_dir: Path, out: Path, epochs: int, seed: int, batch_size: int = 16, lr: float = 3e-3,
+def train(data_dir: Path | list[Path], out: Path, epochs: int, seed: int, batch_size: int = 16, lr: float = 3e-3,
           validation: list[str] | None = None, resume: bool = False, checkpoint_every: int = 100,
           threads: int = 1, arch: Architecture | None = None, max_steps: int | None = None,
-          progress: Callable[[int, int, float, float, int], None] | None = None) -> dict:
-    """Train and write `out`; returns the training record. `max_steps` stops early (tests);
+          progress: Callable[[int, int, float, float, int], None] | None = None,
+          init: Path | None = None) -> dict:
+    """Train and write `out`; returns the training record. `data_dir`: one dataset directory or
+    several (pooled; `validation` holds a house id out of all of them). `init`: start from the
+    network of a weights file of this command (its architecture; `arch` is then ignored) instead
+    of a random one. `max_steps` stops early (tests);
     `progress(step, total, smoothed loss, start time, epoch)` is called after every step (the
     command's progress bar). Resuming and each epoch's record are logged."""
     torch.set_num_threads(threads)
     torch.manual_seed(seed)
     torch.use_deterministic_algorithms(True, warn_only=True)
-    manifest = json.loads((data_dir / "manifest.json").read_text())
-    all_houses = [e["house_id"] for e in manifest["houses"]]
+    roots = [data_dir] if isinstance(data_dir, Path) else list(data_dir)
+    manifests = [json.loads((root / "manifest.json").read_text()) for root in roots]
+    all_houses = list(dict.fromkeys(e["house_id"] for m in manifests for e in m["houses"]))
     held = validation if validation is not None else all_houses[-2:] if len(all_houses) > 2 else []
     unknown = set(held) - set(all_houses)
     if unknown:
         raise ValueError(f"--validation: houses {sorted(unknown)} are not in the dataset")
-    train_set = Dataset(data_dir, [h for h in all_houses if h not in held])
-    val_set = Dataset(data_dir, held) if held else None
+    train_set = Dataset(roots, [h for h in all_houses if h not in held])
+    val_set = Dataset(roots, held) if held else None
     if len(train_set) == 0:
-        raise ValueError(f"{data_dir}: no training views")
+        raise ValueError(f"{', '.join(map(str, roots))}: no training views")
+    init_record = None
+    if init is not None:
+        state = torch.load(init, map_location="cpu", weights_only=True)
+        if list(state.get("classes", [])) != list(CLASSES):
+            raise ValueError(f"--init {init}: not a weights file of this vocabulary")
+        arch = Architecture.from_dict(state["architecture"])
+        init_record = {"file": str(init), "sha256": hashlib.sha256(init.read_bytes()).hexdigest()[:16]}
     arch = arch or Architecture()
     model = SegmentationNet(arch)
+    if init is not None:
+        model.load_state_dict(state["state_dict"])
     weights = torch.from_numpy(class_weights(train_set.classes[:, ::OUTPUT_STRIDE, ::OUTPUT_STRIDE]))
     steps_per_epoch = math.ceil(len(train_set) / batch_size)
     total = steps_per_epoch * epochs
@@ -135,9 +153,11 @@ def train(data_dir: Path, out: Path, epochs: int, seed: int, batch_size: int = 1
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=lr, total_steps=max(total, 1), pct_start=0.15)
     checkpoint = out.with_name(out.name + ".ckpt")
     step, history, seconds = 0, [], 0.0
+    config = {"epochs": epochs, "seed": seed, "batch": batch_size, "lr": lr, "validation": held,
+              "data": [str(r) for r in roots], "init": init_record}
     if resume and checkpoint.is_file():
         state = torch.load(checkpoint, weights_only=False)
-        if state["config"] != {"epochs": epochs, "seed": seed, "batch": batch_size, "lr": lr, "validation": held}:
+        if state["config"] != config:
             raise ValueError(f"{checkpoint} was made with other arguments: {state['config']}")
         model.load_state_dict(state["model"])
         optimiser.load_state_dict(state["optimiser"])
@@ -145,7 +165,6 @@ def train(data_dir: Path, out: Path, epochs: int, seed: int, batch_size: int = 1
         step, history, seconds = state["step"], state["history"], state["seconds"]
         torch.set_rng_state(state["torch_rng"])
         log.info("resumed at step %d/%d", step, total)
-    config = {"epochs": epochs, "seed": seed, "batch": batch_size, "lr": lr, "validation": held}
 
     def save_checkpoint() -> None:
         tmp = checkpoint.with_name(checkpoint.name + ".tmp")
@@ -186,8 +205,8 @@ def train(data_dir: Path, out: Path, epochs: int, seed: int, batch_size: int = 1
     if max_steps is not None and step < total:
         save_checkpoint()
     elapsed = seconds + time.perf_counter() - started
-    record = {"data": str(data_dir), "dataset_views": manifest["views"],
-              "dataset_houses": all_houses, "train_views": len(train_set),
+    record = {"data": [str(r) for r in roots], "dataset_views": sum(m["views"] for m in manifests),
+              "dataset_houses": all_houses, "init": init_record, "train_views": len(train_set),
               "validation_houses": held, "epochs": epochs, "seed": seed, "batch": batch_size, "lr": lr,
               "steps": step, "training_seconds": round(elapsed, 1), "threads": threads,
               "parameters": parameter_count(model), "torch": torch.__version__, "history": history}
