@@ -4,6 +4,7 @@ these check the machinery, not the model's quality (`lgr perception eval` measur
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -226,3 +227,19 @@ def test_training_pools_datasets_and_starts_from_given_weights(dataset, weights,
         bad = tmp_path / "bad.pt"
         torch.save({"classes": ["background"]}, bad)
         train(dataset, tmp_path / "c.pt", epochs=1, seed=0, validation=[], init=bad)
+
+
+def test_the_context_branch_extends_a_trained_network_as_a_no_op_then_learns(dataset, weights, tmp_path):
+    given, _ = load_network(weights)
+    wider = dataclasses.replace(TINY, context=True)
+    out = tmp_path / "ctx.pt"
+    train(dataset, out, epochs=1, seed=0, batch_size=2, validation=[], init=weights, arch=wider, max_steps=0)
+    extended, _ = load_network(out)
+    x = torch.randn(2, 5, 120, 160)
+    with torch.inference_mode():
+        assert torch.equal(given(x), extended(x))
+    train(dataset, tmp_path / "ctx2.pt", epochs=1, seed=0, batch_size=2, validation=[], init=weights, arch=wider)
+    state = torch.load(tmp_path / "ctx2.pt", weights_only=True)
+    assert state["architecture"]["context"] and state["state_dict"]["context.weight"].abs().sum() > 0
+    with pytest.raises(ValueError, match="cannot start"):
+        train(dataset, tmp_path / "x.pt", epochs=1, seed=0, validation=[], init=weights, arch=Architecture())

@@ -11,12 +11,16 @@ JSON line on stdout.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import sys
 import time
 from pathlib import Path
 
+import torch
+
+from lgr_perception.learned.model import Architecture
 from lgr_perception.learned.training import train
 
 
@@ -27,6 +31,18 @@ def _progress(step: int, total: int, loss: float, started: float, epoch: int) ->
     bar = "#" * int(30 * done) + "-" * (30 - int(30 * done))
     print(f"\r[{bar}] {step}/{total} epoch {epoch} loss {loss:.3f} {elapsed:.0f}s eta {eta:.0f}s",
           end="", file=sys.stderr, flush=True)
+
+
+def _architecture(args: argparse.Namespace) -> Architecture | None:
+    if not args.context:
+        return None
+    if args.init is None:
+        return Architecture(context=True)
+    try:
+        state = torch.load(args.init, map_location="cpu", weights_only=True)
+        return dataclasses.replace(Architecture.from_dict(state["architecture"]), context=True)
+    except (KeyError, RuntimeError, TypeError, AttributeError) as exc:
+        raise ValueError(f"--init {args.init}: not a weights file of this command ({exc})") from exc
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,6 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1,
                         help="torch threads (default 1: on the shared 2-core machine 2 threads ran 2.5x slower)")
     parser.add_argument("--checkpoint-every", type=int, default=100, help="steps between checkpoints")
+    parser.add_argument("--context", action="store_true",
+                        help="add the global context branch (model.py) to the network (with --init: to its network)")
     parser.add_argument("--resume", action="store_true", help="continue from FILE.ckpt")
     parser.add_argument("--max-steps", type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -59,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         record = train(args.data, args.out, args.epochs, args.seed, args.batch, args.lr, args.validation,
                        args.resume, args.checkpoint_every, args.threads, max_steps=args.max_steps,
-                       progress=_progress, init=args.init)
+                       progress=_progress, init=args.init, arch=_architecture(args))
     except ValueError as exc:
         print(f"lgr perception train: {exc}", file=sys.stderr)
         return 1

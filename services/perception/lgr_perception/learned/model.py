@@ -5,6 +5,9 @@
     enc2   3x3 s2, 3x3           w0 -> w1    40x30
     enc3   3x3 s2, 3x3           w1 -> w2    20x15
     enc4   3x3 s2, 3x3 dilated 2 w2 -> w3    10x8   (the context of a whole room)
+    context (optional, `Architecture.context`): the mean of enc4 over the whole image, 1x1 to `wd`
+    channels, added to the coarsest level (ParseNet's global context: an object that fills the
+    view is classified from the whole image, not from its texture alone)
     decoder: FPN-style, a 1x1 lateral of each level to `wd` channels added to the upsampled
     coarser level, then a 3x3; logits (1x1 to the classes) at 80x60 (`OUTPUT_STRIDE` 2 from the
     input, 4 from the camera's 320x240).
@@ -35,6 +38,7 @@ class Architecture:
     classes: int = 105
     widths: tuple[int, int, int, int] = (16, 32, 64, 128)
     decoder_width: int = 24
+    context: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -42,7 +46,8 @@ class Architecture:
     @classmethod
     def from_dict(cls, d: dict) -> Architecture:
         return cls(in_channels=int(d["in_channels"]), classes=int(d["classes"]),
-                   widths=tuple(int(w) for w in d["widths"]), decoder_width=int(d["decoder_width"]))
+                   widths=tuple(int(w) for w in d["widths"]), decoder_width=int(d["decoder_width"]),
+                   context=bool(d.get("context", False)))
 
 
 def _block(cin: int, cout: int, stride: int = 1, dilation: int = 1) -> nn.Sequential:
@@ -64,6 +69,10 @@ class SegmentationNet(nn.Module):
         self.lateral = nn.ModuleList([nn.Conv2d(c, wd, 1) for c in (w0, w1, w2, w3)])
         self.smooth = nn.ModuleList([_block(wd, wd) for _ in range(3)])
         self.head = nn.Conv2d(wd, arch.classes, 1)
+        self.context = nn.Conv2d(w3, wd, 1) if arch.context else None
+        if self.context is not None:  # starts as a no-op: a network without it can be extended
+            nn.init.zeros_(self.context.weight)
+            nn.init.zeros_(self.context.bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(N, in_channels, H, W) -> (N, classes, H/2, W/2) logits (H, W divisible by 2)."""
@@ -72,6 +81,8 @@ class SegmentationNet(nn.Module):
         f3 = self.enc3(f2)
         f4 = self.enc4(f3)
         y = self.lateral[3](f4)
+        if self.context is not None:
+            y = y + self.context(f4.mean(dim=(2, 3), keepdim=True))
         for level, feature in ((2, f3), (1, f2), (0, f1)):
             y = F.interpolate(y, size=feature.shape[-2:], mode="bilinear", align_corners=False)
             y = self.smooth[level](self.lateral[level](feature) + y)

@@ -19,6 +19,7 @@ still separate, float32) with the class list, architecture and training record.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -140,12 +141,17 @@ def train(data_dir: Path | list[Path], out: Path, epochs: int, seed: int, batch_
         state = torch.load(init, map_location="cpu", weights_only=True)
         if list(state.get("classes", [])) != list(CLASSES):
             raise ValueError(f"--init {init}: not a weights file of this vocabulary")
-        arch = Architecture.from_dict(state["architecture"])
+        given = Architecture.from_dict(state["architecture"])
+        if arch is not None and arch != given and arch != dataclasses.replace(given, context=True):
+            raise ValueError(f"--init {init}: its architecture {given} cannot start {arch}")
+        arch = arch or given
         init_record = {"file": str(init), "sha256": hashlib.sha256(init.read_bytes()).hexdigest()[:16]}
     arch = arch or Architecture()
     model = SegmentationNet(arch)
     if init is not None:
-        model.load_state_dict(state["state_dict"])
+        missing, unexpected = model.load_state_dict(state["state_dict"], strict=False)
+        if unexpected or any(not k.startswith("context.") for k in missing):
+            raise ValueError(f"--init {init}: weights do not fit ({missing + unexpected})")
     weights = torch.from_numpy(class_weights(train_set.classes[:, ::OUTPUT_STRIDE, ::OUTPUT_STRIDE]))
     steps_per_epoch = math.ceil(len(train_set) / batch_size)
     total = steps_per_epoch * epochs
