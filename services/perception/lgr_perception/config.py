@@ -70,12 +70,13 @@ NOISE_PRESETS: dict[str, NoiseModel] = {
         name="perfect", max_recall=1.0, half_recall_area_px=0.0, half_recall_range_m=math.inf,
         confusion_rate=0.0, false_positives_per_view=0.0, score_noise=0.0,
     ),
-    # Fitted to the shipped `learned` detector's errors on the tuning houses (`lgr perception eval
-    # --set tuning --samples 8 --seed 1 --detector learned --fit-noise`; README, "Recalibration"):
-    # the fast model that imitates the network, for evaluations that cannot afford it.
+    # Fitted to the shipped `learned` detector's errors (weights learned:5b8787ce) on the tuning
+    # houses (`lgr perception eval --set tuning --samples 8 --seed 1 --detector learned
+    # --fit-noise`; README, "Recalibration"): the fast model that imitates the network, for
+    # evaluations that cannot afford it.
     "learned": NoiseModel(
-        name="learned", max_recall=0.3677, half_recall_area_px=6139.8, area_slope=0.981,
-        half_recall_range_m=74.171, range_scale_m=2.111, confusion_rate=0.2778, false_positives_per_view=0.4531,
+        name="learned", max_recall=0.6707, half_recall_area_px=5322.3, area_slope=1.234,
+        half_recall_range_m=27.157, range_scale_m=0.669, confusion_rate=0.2404, false_positives_per_view=0.6763,
     ),
 }
 
@@ -124,8 +125,8 @@ class LearnedConfig:
     """A weights file of `lgr perception train`; "" = the shipped ones (lgr_perception/learned/weights)."""
     threads: int = 1
     """Upper bound on torch's intra-op threads (set process-wide when the detector is built). 1:
-    on the shared 2-core machine 2 threads took 803 ms per 8-view message against 175 ms for 1
-    (OpenMP's threads wait on each other when the cores are oversubscribed)."""
+    on the shared 2-core machine 2 threads took 667 ms per 8-view message against 108 ms for 1
+    (shipped weights, load 3-4; OpenMP's threads wait on each other when the cores are oversubscribed)."""
     min_score: float = 0.5
     grouping: str = "class"
     """How pixels become instances: `class` (components per class) or `objects` (components of
