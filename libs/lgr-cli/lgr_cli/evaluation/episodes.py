@@ -445,7 +445,7 @@ def main(argv: list[str] | None = None) -> int:
             "wall_s": round(wall_s, 1), "episodes_run": ran, "resumed": resumed,
             "episodes_per_minute": round(ran / wall_s * 60, 2) if wall_s and ran else None, **extra}
     results = write_results(args.out, sort_records(records, args.policy_list), meta)
-    print(summary_markdown(results["summary"], meta, results["paired_vs_random"]))
+    print(summary_markdown(results["summary"], meta, results["paired_vs_random"], results["near_target"]))
     pictures = sorted((args.out / "pictures").glob("*.png")) if (args.out / "pictures").is_dir() else []
     print(f"results: {args.out / 'results.json'}\nsummary: {args.out / 'summary.md'}")
     if pictures:

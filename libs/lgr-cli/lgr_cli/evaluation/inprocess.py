@@ -53,10 +53,14 @@ from lgr_common.messages.base import Message
 from lgr_common.messages.ranking import RankRequest, RankResponse
 
 from lgr_cli.evaluation import bounds
+from lgr_cli.evaluation.near_target import NearTracker, cause, detected, fused_count, target_pixels
 from lgr_cli.evaluation.runner import EpisodeTask
 from lgr_cli.evaluation.variants import PROFILE_ENV, PROFILES, Variant, parse_variant
 
 log = logging.getLogger(__name__)
+MIN_PIXELS = 50
+"""What `not_visible` asks of a target instance when the detector has no noise model of its own
+(the semantic detector's `min_pixel_area`)."""
 Tap = Callable[[str, Message], None]
 
 
@@ -103,6 +107,10 @@ class InProcessRobot:
         self.mrid = mrid
         self.memory_time_s = 0.0
         """Added to each viewpoint's simulated time for MRID's clock (set per query by sequences.py)."""
+        self.near: NearTracker | None = None
+        """The current episode's "stood within success distance" measure (near_target.py)."""
+        self._path_m = 0.0
+        self._target_type: str | None = None
 
     @property
     def detector(self):
@@ -195,6 +203,31 @@ class InProcessRobot:
 
         return targets, frontier_distance
 
+    # -- the "stood within success distance" measure (near_target.py) ------------------------
+    def _target_distance(self, x: float, z: float) -> float:
+        return self.simulator.ground_truth.footprint_distance(x, z, self._target_type)
+
+    def _measure_near(self, views: ViewsMessage, detections, state: MapState) -> None:
+        from lgr_common.vocabulary import label_of
+
+        near = self.near
+        if near is None:
+            return
+        target_type = self._target_type
+        min_pixels = getattr(getattr(self.detector, "noise", None), "min_pixel_area", MIN_PIXELS)
+
+        def why() -> str:
+            label = label_of(target_type)
+            count = fused_count(state.objects, label, lambda x, z: near.is_near(self._target_distance(x, z)))
+            return cause(target_pixels(views.views, target_type), detected(detections, label), count, min_pixels,
+                         self.navigator_config.target_min_detections)
+
+        self.near.viewpoint(views.viewpoint, self._target_distance(views.pose.x, views.pose.z), self._path_m, why)
+
+    def near_measures(self) -> dict | None:
+        """The record's near_target fields for the episode just run (None: not measured)."""
+        return self.near.measures(self._path_m) if self.near is not None else None
+
     # -- SimulatorPort --------------------------------------------------------------------------
     async def capture(self, command: CaptureCommand) -> CaptureResult:
         result, views = self.simulator.capture(command)
@@ -209,6 +242,10 @@ class InProcessRobot:
         if self.tap is not None:
             self.tap(keys.sim("move", self.robot_id), command)
         result, pose = self.simulator.move(command)
+        if result.error is None and result.pose is not None:
+            self._path_m = result.path_length_m
+            if self.near is not None:
+                self.near.moved(self._target_distance(result.pose.x, result.pose.z))
         if self.tap is not None and pose is not None:
             self.tap(keys.pose(self.robot_id), pose)
         if pose is not None and self.core is not None and pose.episode_id == self.core.episode_id:
@@ -226,6 +263,7 @@ class InProcessRobot:
             raise EpisodeError(f"no map for episode {episode_id!r}: the target feedback starts it")
         detections = self.detector.detect(views)
         state = await process_viewpoint(self.core, views, detections, self.rank)
+        self._measure_near(views, detections, state)
         if self.mrid is not None:
             await self.mrid.observe_viewpoint(self.core, views, detections, self.memory_time_s + views.time_s)
         if self.tap is not None:
@@ -258,7 +296,14 @@ class InProcessRobot:
     async def reset(self, command: ResetCommand) -> ResetResult:
         self.core, self._views = None, None
         self.viewpoint_positions = []
-        return self.simulator.reset(command)
+        self._path_m = 0.0
+        result = self.simulator.reset(command)
+        from lgr_simulator.groundtruth import resolve_type
+
+        self._target_type = resolve_type(command.target) if command.target else None
+        self.near = NearTracker(self.simulator.config.success_distance_m) \
+            if result.error is None and self._target_type is not None else None
+        return result
 
     async def navigate(self, command: NavigateCommand) -> NavigateResult:
         from lgr_navigator.episode import run_episode

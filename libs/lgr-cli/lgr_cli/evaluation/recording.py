@@ -97,6 +97,10 @@ class Recorded:
     def viewpoint_positions(self):
         return getattr(self.inner, "viewpoint_positions", None)
 
+    def near_measures(self) -> dict | None:
+        near = getattr(self.inner, "near_measures", None)
+        return near() if callable(near) else None
+
     async def reset(self, command: ResetCommand) -> ResetResult:
         self.recording.tap(keys.sim("reset", self.robot_id), command)
         if self.recording.view is not None:

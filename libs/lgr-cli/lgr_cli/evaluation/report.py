@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lgr_cli.evaluation.near_target import near_markdown, summarise_near
 from lgr_cli.evaluation.runner import EpisodeRecord
 
 ALL = "all"
@@ -104,11 +105,12 @@ def sort_records(records: list[EpisodeRecord], policies: list[str]) -> list[Epis
 def write_results(out: Path, records: list[EpisodeRecord], meta: dict) -> dict:
     summary = summarise(records)
     versus = paired(records)
+    near = summarise_near(records)
     results = {"episodes": [r.to_json() for r in records], "summary": summary, "paired_vs_random": versus,
-               "meta": meta}
+               "near_target": near, "meta": meta}
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
-    (out / "summary.md").write_text(summary_markdown(summary, meta, versus))
+    (out / "summary.md").write_text(summary_markdown(summary, meta, versus, near))
     return results
 
 
@@ -128,7 +130,7 @@ def _fmt_diff(cell: dict | None) -> str:
 
 
 def summary_markdown(summary: dict[str, dict[str, dict]], meta: dict,
-                     versus: dict[str, dict[str, dict]] | None = None) -> str:
+                     versus: dict[str, dict[str, dict]] | None = None, near: dict[str, dict] | None = None) -> str:
     houses = list(summary)
     policies = list(dict.fromkeys(p for cells in summary.values() for p in cells))
     lines = [f"# ObjectNav results: {meta.get('command', '')}".rstrip(), ""]
@@ -148,4 +150,5 @@ def summary_markdown(summary: dict[str, dict[str, dict]], meta: dict,
         for policy in [p for p in policies if p != BASELINE]:
             lines.append(f"| {policy} | " + " | ".join(_fmt_diff(versus.get(h, {}).get(policy)) for h in houses) + " |")
         lines.append("")
+    lines += near_markdown(near or {})
     return "\n".join(lines)

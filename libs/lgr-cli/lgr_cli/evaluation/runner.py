@@ -92,6 +92,12 @@ class EpisodeRecord:
     robot: str | None = None
     moved: int | None = None
     """Objects moved since the previous query of the sequence."""
+    # Stood within success distance of the target and drove on (near_target.py); in-process
+    # only (ground truth), None in services mode.
+    near_viewpoint: int | None = None
+    near_cause: str | None = None
+    left_near: bool | None = None
+    driven_after_near_m: float | None = None
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -170,6 +176,8 @@ async def _run_once(backend: Backend, task: EpisodeTask) -> tuple[EpisodeRecord,
         log.warning("episode %s: %s", episode_id, error)
     if task.picture is not None and lost is None:
         await _picture(backend, task, navigate, bool(values["success"]))
+    near = getattr(backend, "near_measures", None)  # in-process robots measure it (ground truth)
+    near_fields = (near() if callable(near) else None) or {}
     return EpisodeRecord(
         house=spec.house_id, episode=spec.episode_id, policy=task.policy, target=spec.target,
         success=bool(values["success"]), spl=values["spl"], path_length_m=values["path_length_m"],
@@ -177,6 +185,7 @@ async def _run_once(backend: Backend, task: EpisodeTask) -> tuple[EpisodeRecord,
         ranker_calls=int(values["ranker_calls"]), wall_s=round(values["wall_s"], 3), soft_spl=values["soft_spl"],
         distance_to_success_m=values["distance_to_success_m"], stop_reason=navigate.stop_reason,
         target_seen=navigate.target_seen, bumps=navigate.bumps, error=error, found_by=navigate.found_by,
+        **near_fields,
     ), lost, reset.error is None
 
 

@@ -1,0 +1,155 @@
+"""Standing within success distance of the target unseen (issue 13): did the robot, at some
+viewpoint, stand within the success distance (DESIGN §7: 1.0 m of an instance's footprint) of a
+target instance, and then drive on instead of ending the episode there? And why did it not stop?
+
+Measured in process from the simulator's ground truth (the services never see it), so the
+record's fields are None in `--mode services`. Per episode:
+
+- `near_viewpoint`: the first viewpoint captured within success distance (None: never);
+- `near_cause`: what the robot knew there, the first that applies of
+    `not_visible`  no target instance covers `min_pixel_area` pixels in any of the 8 views
+                   (occluded, below or above the camera's view, hidden by furniture);
+    `not_detected` visible, but the detector reported no target at that viewpoint;
+    `unconfirmed`  detected, but no target object of the map near the instance had
+                   `target_min_detections` detections yet (the robot verifies before it believes);
+    `confirmed`    the map held a confirmed target there: the robot knew, and drove anyway;
+- `left_near`: after that viewpoint the robot ended a move outside the success region (it did
+  not end the episode where it stood);
+- `driven_after_near_m`: the path driven from that viewpoint to the end of the episode.
+
+"Stood by the target unseen" is `left_near` true. `NearTracker` follows one episode; the rest
+are plain functions of the views, detections and map the in-process robot holds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+CAUSES = ("not_visible", "not_detected", "unconfirmed", "confirmed")
+FIELDS = ("near_viewpoint", "near_cause", "left_near", "driven_after_near_m")
+"""The EpisodeRecord fields this module fills."""
+
+
+def target_pixels(views: Iterable, target_type: str) -> int:
+    """The largest pixel area any instance of `target_type` covers in one of the views (their
+    `instances` id images and `instance_labels`); 0 when none shows, or the views carry no ids."""
+    from lgr_common import imaging
+
+    best = 0
+    for view in views:
+        if view.instances is None:
+            continue
+        ids = [i for i, label in view.instance_labels.items() if label == target_type]
+        if not ids:
+            continue
+        image = imaging.decode_instances(view.instances)
+        counts = np.bincount(image.ravel(), minlength=max(ids) + 1)
+        best = max(best, max(int(counts[i]) for i in ids))
+    return best
+
+
+def detected(detections, target: str) -> bool:
+    """Whether any view of a DetectionsMessage (or None) reports the target label."""
+    if detections is None:
+        return False
+    wanted = target.strip().lower()
+    return any(d.label.strip().lower() == wanted for v in detections.views for d in v.detections)
+
+
+def fused_count(objects: Iterable, target: str, near: Callable[[float, float], bool]) -> int:
+    """Detections fused into the map's target objects that lie near a true instance (`near`
+    of their x, z), the most of any; 0 when none."""
+    wanted = target.strip().lower()
+    return max((o.count for o in objects if o.label.strip().lower() == wanted and near(o.position[0], o.position[2])),
+               default=0)
+
+
+def cause(pixels: int, seen: bool, count: int, min_pixels: int, min_detections: int) -> str:
+    """The first of CAUSES that applies (module docstring)."""
+    if pixels < min_pixels:
+        return "not_visible"
+    if not seen:
+        return "not_detected"
+    if count < min_detections:
+        return "unconfirmed"
+    return "confirmed"
+
+
+@dataclass
+class NearTracker:
+    """One episode's measure: told each viewpoint's distance to the target (and, when within
+    success distance, what the robot knew), each move's end, and the episode's path."""
+
+    success_distance_m: float
+    near_viewpoint: int | None = None
+    near_cause: str | None = None
+    near_path_m: float = 0.0
+    left_near: bool = False
+
+    def is_near(self, footprint_distance_m: float) -> bool:
+        return footprint_distance_m <= self.success_distance_m
+
+    def viewpoint(self, index: int, footprint_distance_m: float, path_m: float,
+                  why: Callable[[], str]) -> None:
+        """A viewpoint captured `footprint_distance_m` from the nearest target footprint after
+        `path_m` of driving; `why` (asked only at the first near one) gives its cause."""
+        if self.near_viewpoint is None and self.is_near(footprint_distance_m):
+            self.near_viewpoint, self.near_path_m, self.near_cause = index, path_m, why()
+
+    def moved(self, footprint_distance_m: float) -> None:
+        """A move ended this far from the nearest target footprint."""
+        if self.near_viewpoint is not None and not self.is_near(footprint_distance_m):
+            self.left_near = True
+
+    def measures(self, path_m: float) -> dict:
+        """The record's fields (FIELDS) once the episode has driven `path_m` in all."""
+        if self.near_viewpoint is None:
+            return {"near_viewpoint": None, "near_cause": None, "left_near": False, "driven_after_near_m": None}
+        return {"near_viewpoint": self.near_viewpoint, "near_cause": self.near_cause, "left_near": self.left_near,
+                "driven_after_near_m": round(max(path_m - self.near_path_m, 0.0), 3)}
+
+
+def summarise_near(records: list) -> dict[str, dict]:
+    """{policy: {"measured", "stood_near", "left_near", "driven_after_m" (mean over those that
+    left), "success_after_leaving", causes...}} over the records that carry the measure."""
+    out: dict[str, dict] = {}
+    for record in records:
+        if record.left_near is None:
+            continue
+        cell = out.setdefault(record.policy, {"measured": 0, "stood_near": 0, "left_near": 0, "driven_after_m": [],
+                                              "success_after_leaving": 0, **{c: 0 for c in CAUSES}})
+        cell["measured"] += 1
+        if record.near_viewpoint is None:
+            continue
+        cell["stood_near"] += 1
+        if record.left_near:
+            cell["left_near"] += 1
+            cell["driven_after_m"].append(record.driven_after_near_m or 0.0)
+            cell["success_after_leaving"] += int(record.success)
+            if record.near_cause in CAUSES:
+                cell[record.near_cause] += 1
+    for cell in out.values():
+        driven = cell["driven_after_m"]
+        cell["driven_after_m"] = float(np.mean(driven)) if driven else None
+    return out
+
+
+def near_markdown(summary: dict[str, dict]) -> list[str]:
+    """The summary.md section (empty when no record carries the measure)."""
+    if not summary:
+        return []
+    lines = ["## Stood within success distance, drove on", "",
+             "Episodes where a viewpoint was captured within the success distance of a target instance "
+             "(ground truth), and those where the robot then left the success region; what it knew at the "
+             "first such viewpoint (near_target.py); driven: mean metres after it, over those that left.", "",
+             "| policy | measured | stood near | left | driven after (m) | succeeded anyway | "
+             + " | ".join(CAUSES) + " |", "|---|" + "---|" * (6 + len(CAUSES))]
+    for policy, c in summary.items():
+        driven = f"{c['driven_after_m']:.1f}" if c["driven_after_m"] is not None else "–"
+        lines.append(f"| {policy} | {c['measured']} | {c['stood_near']} | {c['left_near']} | {driven} | "
+                     f"{c['success_after_leaving']} | " + " | ".join(str(c[k]) for k in CAUSES) + " |")
+    lines.append("")
+    return lines

@@ -1,0 +1,76 @@
+"""The "stood within success distance, drove on" measure (issue 13; lgr_cli.evaluation.near_target)."""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+
+from lgr_common.messages import EpisodeSpec, RobotPose
+
+from lgr_cli.evaluation.near_target import CAUSES, NearTracker, cause, near_markdown, summarise_near
+from lgr_cli.evaluation.report import summary_markdown
+from lgr_cli.evaluation.runner import EpisodeRecord, EpisodeTask, run_task
+from lgr_cli.evaluation.sets import HOUSES_DIR
+
+
+def test_tracker_takes_the_first_near_viewpoint_and_the_path_after_it():
+    asked = []
+    tracker = NearTracker(success_distance_m=1.0)
+    tracker.viewpoint(0, 3.0, 0.0, lambda: asked.append(0) or "not_visible")  # too far: not asked
+    tracker.viewpoint(1, 0.6, 4.0, lambda: asked.append(1) or "not_detected")
+    tracker.moved(0.9)  # still inside the success region
+    assert not tracker.left_near
+    tracker.viewpoint(2, 0.2, 5.0, lambda: asked.append(2) or "confirmed")  # not the first: not asked
+    tracker.moved(2.5)
+    assert asked == [1]
+    assert tracker.measures(10.5) == {"near_viewpoint": 1, "near_cause": "not_detected", "left_near": True,
+                                      "driven_after_near_m": 6.5}
+    assert NearTracker(1.0).measures(3.0) == {"near_viewpoint": None, "near_cause": None, "left_near": False,
+                                              "driven_after_near_m": None}
+    assert [cause(10, True, 5, 50, 2), cause(60, False, 0, 50, 2), cause(60, True, 1, 50, 2),
+            cause(60, True, 2, 50, 2)] == list(CAUSES)
+
+    def record(policy, near, left, cause_, success=False):
+        return EpisodeRecord(house="h", episode="e", policy=policy, target="toilet", success=success, spl=0.0,
+                             path_length_m=9.0, shortest_path_m=4.0, viewpoints=3, ranker_calls=0, wall_s=0.0,
+                             soft_spl=0.0, distance_to_success_m=1.0, stop_reason="budget_distance", target_seen=False,
+                             bumps=0, near_viewpoint=near, near_cause=cause_, left_near=left,
+                             driven_after_near_m=None if near is None else 7.0)
+
+    records = [record("random", 1, True, "not_visible", success=True), record("random", 2, False, "confirmed"),
+               record("random", None, False, None), record("lgr", None, None, None)]  # lgr: services mode
+    summary = summarise_near(records)
+    assert list(summary) == ["random"]
+    assert summary["random"] | {} == {"measured": 3, "stood_near": 2, "left_near": 1, "driven_after_m": 7.0,
+                                      "success_after_leaving": 1, "not_visible": 1, "not_detected": 0,
+                                      "unconfirmed": 0, "confirmed": 0}
+    assert "| random | 3 | 2 | 1 | 7.0 | 1 | 1 | 0 | 0 | 0 |" in near_markdown(summary)
+    assert "Stood within" not in summary_markdown({"h": {}}, {}, None, summarise_near(records[3:]))
+
+
+def test_an_episode_started_by_the_target_is_measured_from_ground_truth(monkeypatch):
+    """A real in-process episode whose start lies inside the target's success region."""
+    monkeypatch.setenv("LGR_SIM_RENDERER", "tiny")
+    monkeypatch.setenv("LGR_SIM_MESHES", "false")
+    from lgr_cli.evaluation.episodes import house_ref
+    from lgr_cli.evaluation.inprocess import InProcessRobot
+
+    robot = InProcessRobot("near0")
+    try:
+        ref = house_ref(HOUSES_DIR / "procthor_4room_mq1.json", inline=False)
+        robot.simulator.load_house(ref)
+        truth = robot.simulator.ground_truth
+        region = truth.success_region("Bed") & truth.reachable()
+        cells = np.argwhere(region)
+        x, z = truth.frame.to_world(*(int(v) for v in cells[len(cells) // 2]))
+        spec = EpisodeSpec(house_id=ref.house_id, index=0, episode_id="near-e0", start=RobotPose(x=x, z=z, yaw_deg=0.0),
+                           target="bed", target_type="Bed", shortest_path_m=1.0)
+        record = asyncio.run(run_task(robot, EpisodeTask(spec, ref, "random@shuffled", 0, max_viewpoints=3)))
+    finally:
+        robot.close()
+    assert record.error is None
+    assert record.near_viewpoint == 0 and record.near_cause in CAUSES
+    assert record.driven_after_near_m == record.path_length_m  # near before the first metre
+    ended_outside = record.distance_to_success_m > 0
+    assert record.left_near or not ended_outside
