@@ -13,6 +13,12 @@ record's fields are None in `--mode services`. Per episode:
     `unconfirmed`  detected, but no target object of the map near the instance had
                    `target_min_detections` detections yet (the robot verifies before it believes);
     `confirmed`    the map held a confirmed target there: the robot knew, and drove anyway;
+- `near_sight`: for `not_visible`, why, from the views' geometry and depth: `out_of_frame` (no
+  point of a near instance's box projects into any view: below the camera's view when close,
+  the camera's 34° vertical field of view sees the floor only from 2.8 m), `occluded` (it
+  projects into a view, but the depth there is nearer: a wall or furniture in front; the
+  success distance is straight-line, so a target through a wall counts as near) or `in_sight`
+  (some of the box is in sight, yet it covers fewer than `min_pixel_area` pixels);
 - `left_near`: after that viewpoint the robot ended a move outside the success region (it did
   not end the episode where it stood);
 - `driven_after_near_m`: the path driven from that viewpoint to the end of the episode.
@@ -29,7 +35,10 @@ from dataclasses import dataclass
 import numpy as np
 
 CAUSES = ("not_visible", "not_detected", "unconfirmed", "confirmed")
-FIELDS = ("near_viewpoint", "near_cause", "left_near", "driven_after_near_m")
+SIGHTS = ("out_of_frame", "occluded", "in_sight")
+FIELDS = ("near_viewpoint", "near_cause", "near_sight", "left_near", "driven_after_near_m")
+OCCLUSION_MARGIN_M = 0.15
+"""A box point counts as in sight where the view's depth reaches at least this close to it."""
 """The EpisodeRecord fields this module fills."""
 
 
@@ -49,6 +58,45 @@ def target_pixels(views: Iterable, target_type: str) -> int:
         counts = np.bincount(image.ravel(), minlength=max(ids) + 1)
         best = max(best, max(int(counts[i]) for i in ids))
     return best
+
+
+def box_points(position: tuple[float, float, float], size: tuple[float, float, float], footprint: np.ndarray,
+               heights: int = 5) -> np.ndarray:
+    """(N, 3) world points on an object's box: its footprint's corners, edge midpoints and
+    centre, each at `heights` levels from the bottom to the top of the box."""
+    corners = np.asarray(footprint, dtype=np.float64).reshape(-1, 2)
+    ring = np.concatenate([corners, (corners + np.roll(corners, -1, axis=0)) / 2, corners.mean(axis=0, keepdims=True)])
+    levels = np.linspace(position[1] - size[1] / 2, position[1] + size[1] / 2, heights)
+    return np.array([(x, y, z) for y in levels for x, z in ring])
+
+
+def sight(views: Iterable, points: np.ndarray, visible_pixels: int, min_pixels: int) -> str:
+    """Why an object is not visible (SIGHTS, module docstring), from the views' pinhole
+    intrinsics, camera poses and depth, for the box `points` (N, 3)."""
+    from lgr_common import imaging
+
+    if visible_pixels > 0 and visible_pixels < min_pixels:
+        return "in_sight"
+    framed = False
+    homogeneous = np.concatenate([points, np.ones((len(points), 1))], axis=1)
+    for view in views:
+        k = view.intrinsics
+        to_camera = np.linalg.inv(np.asarray(view.camera_to_world, dtype=np.float64).reshape(4, 4))
+        cam = homogeneous @ to_camera.T
+        z = cam[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = k.cx + k.fx * cam[:, 0] / z
+            v = k.cy + k.fy * cam[:, 1] / z
+        inside = (z > 1e-3) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
+        if not inside.any():
+            continue
+        framed = True
+        depth = imaging.decode_depth(view.depth)
+        seen = depth[v[inside].astype(int), u[inside].astype(int)]
+        # No return (NaN) or a return at least as far as the point: nothing in front of it.
+        if np.any(~np.isfinite(seen) | (seen >= z[inside] - OCCLUSION_MARGIN_M)):
+            return "in_sight"
+    return "occluded" if framed else "out_of_frame"
 
 
 def detected(detections, target: str) -> bool:
@@ -86,6 +134,7 @@ class NearTracker:
     success_distance_m: float
     near_viewpoint: int | None = None
     near_cause: str | None = None
+    near_sight: str | None = None
     near_path_m: float = 0.0
     left_near: bool = False
 
@@ -93,11 +142,14 @@ class NearTracker:
         return footprint_distance_m <= self.success_distance_m
 
     def viewpoint(self, index: int, footprint_distance_m: float, path_m: float,
-                  why: Callable[[], str]) -> None:
+                  why: Callable[[], str | tuple[str, str | None]]) -> None:
         """A viewpoint captured `footprint_distance_m` from the nearest target footprint after
-        `path_m` of driving; `why` (asked only at the first near one) gives its cause."""
+        `path_m` of driving; `why` (asked only at the first near one) gives its cause, or its
+        cause and sight."""
         if self.near_viewpoint is None and self.is_near(footprint_distance_m):
-            self.near_viewpoint, self.near_path_m, self.near_cause = index, path_m, why()
+            answer = why()
+            cause_, sight_ = answer if isinstance(answer, tuple) else (answer, None)
+            self.near_viewpoint, self.near_path_m, self.near_cause, self.near_sight = index, path_m, cause_, sight_
 
     def moved(self, footprint_distance_m: float) -> None:
         """A move ended this far from the nearest target footprint."""
@@ -107,9 +159,10 @@ class NearTracker:
     def measures(self, path_m: float) -> dict:
         """The record's fields (FIELDS) once the episode has driven `path_m` in all."""
         if self.near_viewpoint is None:
-            return {"near_viewpoint": None, "near_cause": None, "left_near": False, "driven_after_near_m": None}
-        return {"near_viewpoint": self.near_viewpoint, "near_cause": self.near_cause, "left_near": self.left_near,
-                "driven_after_near_m": round(max(path_m - self.near_path_m, 0.0), 3)}
+            return {"near_viewpoint": None, "near_cause": None, "near_sight": None, "left_near": False,
+                    "driven_after_near_m": None}
+        return {"near_viewpoint": self.near_viewpoint, "near_cause": self.near_cause, "near_sight": self.near_sight,
+                "left_near": self.left_near, "driven_after_near_m": round(max(path_m - self.near_path_m, 0.0), 3)}
 
 
 def summarise_near(records: list) -> dict[str, dict]:
@@ -120,7 +173,8 @@ def summarise_near(records: list) -> dict[str, dict]:
         if record.left_near is None:
             continue
         cell = out.setdefault(record.policy, {"measured": 0, "stood_near": 0, "left_near": 0, "driven_after_m": [],
-                                              "success_after_leaving": 0, **{c: 0 for c in CAUSES}})
+                                              "success_after_leaving": 0, **{c: 0 for c in CAUSES},
+                                              **{c: 0 for c in SIGHTS}})
         cell["measured"] += 1
         if record.near_viewpoint is None:
             continue
@@ -131,6 +185,8 @@ def summarise_near(records: list) -> dict[str, dict]:
             cell["success_after_leaving"] += int(record.success)
             if record.near_cause in CAUSES:
                 cell[record.near_cause] += 1
+            if record.near_sight in SIGHTS:
+                cell[record.near_sight] += 1
     for cell in out.values():
         driven = cell["driven_after_m"]
         cell["driven_after_m"] = float(np.mean(driven)) if driven else None
@@ -144,12 +200,13 @@ def near_markdown(summary: dict[str, dict]) -> list[str]:
     lines = ["## Stood within success distance, drove on", "",
              "Episodes where a viewpoint was captured within the success distance of a target instance "
              "(ground truth), and those where the robot then left the success region; what it knew at the "
-             "first such viewpoint (near_target.py); driven: mean metres after it, over those that left.", "",
+             "first such viewpoint (near_target.py; the not-visible ones split by sight); driven: mean metres "
+             "after it, over those that left.", "",
              "| policy | measured | stood near | left | driven after (m) | succeeded anyway | "
-             + " | ".join(CAUSES) + " |", "|---|" + "---|" * (6 + len(CAUSES))]
+             + " | ".join(CAUSES + SIGHTS) + " |", "|---|" + "---|" * (6 + len(CAUSES) + len(SIGHTS))]
     for policy, c in summary.items():
         driven = f"{c['driven_after_m']:.1f}" if c["driven_after_m"] is not None else "–"
         lines.append(f"| {policy} | {c['measured']} | {c['stood_near']} | {c['left_near']} | {driven} | "
-                     f"{c['success_after_leaving']} | " + " | ".join(str(c[k]) for k in CAUSES) + " |")
+                     f"{c['success_after_leaving']} | " + " | ".join(str(c[k]) for k in CAUSES + SIGHTS) + " |")
     lines.append("")
     return lines

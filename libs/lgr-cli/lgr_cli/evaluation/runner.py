@@ -96,6 +96,7 @@ class EpisodeRecord:
     # only (ground truth), None in services mode.
     near_viewpoint: int | None = None
     near_cause: str | None = None
+    near_sight: str | None = None
     left_near: bool | None = None
     driven_after_near_m: float | None = None
 
