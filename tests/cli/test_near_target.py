@@ -8,7 +8,6 @@ import numpy as np
 
 from types import SimpleNamespace
 
-from lgr_common import imaging
 from lgr_common.messages import EpisodeSpec, RobotPose
 from lgr_common.messages.sensing import Intrinsics
 
@@ -56,28 +55,25 @@ def test_tracker_takes_the_first_near_viewpoint_and_the_path_after_it():
     assert "Stood within" not in summary_markdown({"h": {}}, {}, None, summarise_near(records[3:]))
 
 
-def test_sight_tells_below_the_view_from_behind_a_wall():
+def test_sight_tells_below_the_view_from_behind_something():
     """A camera 0.88 m up looking along +z with a 45 x 34 degree view: a 0.4 m box 0.8 m ahead
-    is below the view; a tall box 3 m ahead is in it, hidden by a wall at 2 m or in sight."""
+    is below the view; a tall box 3 m ahead is in it (hidden when none of its pixels shows)."""
     k = Intrinsics.from_hfov(320, 240, 45.0, depth_min_m=0.1, depth_max_m=10.0)
-    camera_to_world = [1, 0, 0, 0, 0, -1, 0, 0.88, 0, 0, 1, 0, 0, 0, 0, 1]  # OpenCV y down -> world y up
-
-    def view(depth_m: float):
-        return SimpleNamespace(intrinsics=k, camera_to_world=camera_to_world,
-                               depth=imaging.encode_depth(np.full((240, 320), depth_m, dtype=np.float32)))
+    view = SimpleNamespace(intrinsics=k, camera_to_world=[1, 0, 0, 0, 0, -1, 0, 0.88, 0, 0, 1, 0, 0, 0, 0, 1])
 
     def box(z: float, height: float):
         return box_points((0.0, height / 2, z), (0.4, height, 0.4),
                           np.array([[-0.2, z - 0.2], [0.2, z - 0.2], [0.2, z + 0.2], [-0.2, z + 0.2]]))
 
-    assert sight([view(5.0)], box(0.8, 0.4), 0, 50) == "out_of_frame"
-    assert sight([view(2.0)], box(3.0, 1.5), 0, 50) == "occluded"
-    assert sight([view(5.0)], box(3.0, 1.5), 0, 50) == "in_sight"
-    assert sight([view(2.0)], box(3.0, 1.5), 10, 50) == "in_sight"  # a few pixels show: in sight
+    assert sight([view], box(0.8, 0.4), 0) == "out_of_frame"
+    assert sight([view], box(-3.0, 1.5), 0) == "out_of_frame"  # behind the camera
+    assert sight([view], box(3.0, 1.5), 0) == "occluded"
+    assert sight([view], box(3.0, 1.5), 10) == "in_sight"  # a few pixels show
 
 
 def test_an_episode_started_by_the_target_is_measured_from_ground_truth(monkeypatch):
-    """A real in-process episode whose start lies inside the target's success region."""
+    """A real in-process episode whose start lies inside the bed's success region: in the kitchen,
+    the bed behind the wall (the success distance is straight-line)."""
     monkeypatch.setenv("LGR_SIM_RENDERER", "tiny")
     monkeypatch.setenv("LGR_SIM_MESHES", "false")
     from lgr_cli.evaluation.episodes import house_ref
@@ -99,6 +95,7 @@ def test_an_episode_started_by_the_target_is_measured_from_ground_truth(monkeypa
     assert record.error is None
     assert record.near_viewpoint == 0 and record.near_cause in CAUSES
     assert (record.near_sight in SIGHTS) == (record.near_cause == "not_visible")
+    assert (record.near_cause, record.near_sight) == ("not_visible", "occluded")
     assert record.driven_after_near_m == record.path_length_m  # near before the first metre
     ended_outside = record.distance_to_success_m > 0
     assert record.left_near or not ended_outside

@@ -27,8 +27,6 @@ import math
 import os
 from collections.abc import Callable
 
-import numpy as np
-
 from lgr_common import keys
 from lgr_common.errors import ContractError, EpisodeError
 from lgr_common.messages import (
@@ -55,7 +53,7 @@ from lgr_common.messages.base import Message
 from lgr_common.messages.ranking import RankRequest, RankResponse
 
 from lgr_cli.evaluation import bounds
-from lgr_cli.evaluation.near_target import NearTracker, box_points, cause, detected, fused_count, sight, target_pixels
+from lgr_cli.evaluation.near_target import NearTracker, explain
 from lgr_cli.evaluation.runner import EpisodeTask
 from lgr_cli.evaluation.variants import PROFILE_ENV, PROFILES, Variant, parse_variant
 
@@ -64,16 +62,6 @@ MIN_PIXELS = 50
 """What `not_visible` asks of a target instance when the detector has no noise model of its own
 (the semantic detector's `min_pixel_area`)."""
 Tap = Callable[[str, Message], None]
-
-
-def _footprint_distance(instance, xz: tuple[float, float]) -> float:
-    """Metres from a point to one instance's footprint (0 inside)."""
-    from lgr_simulator import planar
-
-    if planar.point_in_polygon(xz[0], xz[1], instance.footprint):
-        return 0.0
-    a, b = planar.polygon_edges(instance.footprint)
-    return float(planar.segment_distance(np.array([xz]), a, b).min())
 
 
 class InProcessRobot:
@@ -222,29 +210,15 @@ class InProcessRobot:
     def _measure_near(self, views: ViewsMessage, detections, state: MapState) -> None:
         from lgr_common.vocabulary import label_of
 
-        near = self.near
-        if near is None:
+        near, target_type = self.near, self._target_type
+        if near is None or target_type is None:
             return
-        target_type = self._target_type
         min_pixels = getattr(getattr(self.detector, "noise", None), "min_pixel_area", MIN_PIXELS)
-
-        def why() -> tuple[str, str | None]:
-            label = label_of(target_type)
-            count = fused_count(state.objects, label, lambda x, z: near.is_near(self._target_distance(x, z)))
-            pixels = target_pixels(views.views, target_type)
-            found = cause(pixels, detected(detections, label), count, min_pixels,
-                          self.navigator_config.target_min_detections)
-            if found != "not_visible":
-                return found, None
-            truth, here = self.simulator.ground_truth, (views.pose.x, views.pose.z)
-            close = [i for i in truth.instances_of(target_type)
-                     if near.is_near(_footprint_distance(i, here))]
-            if not close:
-                return found, None
-            points = np.concatenate([box_points(i.position, i.size, i.footprint) for i in close])
-            return found, sight(views.views, points, pixels, min_pixels)
-
-        self.near.viewpoint(views.viewpoint, self._target_distance(views.pose.x, views.pose.z), self._path_m, why)
+        truth = self.simulator.ground_truth
+        near.viewpoint(views.viewpoint, self._target_distance(views.pose.x, views.pose.z), self._path_m,
+                       lambda: explain(views, detections, state.objects, truth.instances_of(target_type),
+                                       label_of(target_type), near.success_distance_m, min_pixels,
+                                       self.navigator_config.target_min_detections))
 
     def near_measures(self) -> dict | None:
         """The record's near_target fields for the episode just run (None: not measured)."""

@@ -13,12 +13,12 @@ record's fields are None in `--mode services`. Per episode:
     `unconfirmed`  detected, but no target object of the map near the instance had
                    `target_min_detections` detections yet (the robot verifies before it believes);
     `confirmed`    the map held a confirmed target there: the robot knew, and drove anyway;
-- `near_sight`: for `not_visible`, why, from the views' geometry and depth: `out_of_frame` (no
-  point of a near instance's box projects into any view: below the camera's view when close,
-  the camera's 34° vertical field of view sees the floor only from 2.8 m), `occluded` (it
-  projects into a view, but the depth there is nearer: a wall or furniture in front; the
-  success distance is straight-line, so a target through a wall counts as near) or `in_sight`
-  (some of the box is in sight, yet it covers fewer than `min_pixel_area` pixels);
+- `near_sight`: for `not_visible`, why, from the views' geometry: `in_sight` (some of its pixels
+  show, fewer than `min_pixel_area`), `occluded` (its box projects into a view, yet none of its
+  pixels shows: a wall or furniture in front; the success distance is straight-line, so a
+  target through a wall counts as near) or `out_of_frame` (no point of a near instance's box
+  projects into any view: below the camera's view when close; the camera's 34° vertical field
+  of view, 0.88 m up, sees the floor only from 2.8 m);
 - `left_near`: after that viewpoint the robot ended a move outside the success region (it did
   not end the episode where it stood);
 - `driven_after_near_m`: the path driven from that viewpoint to the end of the episode.
@@ -37,8 +37,6 @@ import numpy as np
 CAUSES = ("not_visible", "not_detected", "unconfirmed", "confirmed")
 SIGHTS = ("out_of_frame", "occluded", "in_sight")
 FIELDS = ("near_viewpoint", "near_cause", "near_sight", "left_near", "driven_after_near_m")
-OCCLUSION_MARGIN_M = 0.15
-"""A box point counts as in sight where the view's depth reaches at least this close to it."""
 """The EpisodeRecord fields this module fills."""
 
 
@@ -70,33 +68,24 @@ def box_points(position: tuple[float, float, float], size: tuple[float, float, f
     return np.array([(x, y, z) for y in levels for x, z in ring])
 
 
-def sight(views: Iterable, points: np.ndarray, visible_pixels: int, min_pixels: int) -> str:
-    """Why an object is not visible (SIGHTS, module docstring), from the views' pinhole
-    intrinsics, camera poses and depth, for the box `points` (N, 3)."""
-    from lgr_common import imaging
-
-    if visible_pixels > 0 and visible_pixels < min_pixels:
+def sight(views: Iterable, points: np.ndarray, visible_pixels: int) -> str:
+    """Why an object is not visible (SIGHTS, module docstring): `in_sight` when some of its
+    pixels show (too few), else `occluded` when a point of its box (`points`, (N, 3) world)
+    projects into one of the views (pinhole intrinsics, camera pose) and yet none of its pixels
+    shows there, else `out_of_frame`."""
+    if visible_pixels > 0:
         return "in_sight"
-    framed = False
     homogeneous = np.concatenate([points, np.ones((len(points), 1))], axis=1)
     for view in views:
         k = view.intrinsics
-        to_camera = np.linalg.inv(np.asarray(view.camera_to_world, dtype=np.float64).reshape(4, 4))
-        cam = homogeneous @ to_camera.T
+        cam = homogeneous @ np.linalg.inv(np.asarray(view.camera_to_world, dtype=np.float64).reshape(4, 4)).T
         z = cam[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             u = k.cx + k.fx * cam[:, 0] / z
             v = k.cy + k.fy * cam[:, 1] / z
-        inside = (z > 1e-3) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
-        if not inside.any():
-            continue
-        framed = True
-        depth = imaging.decode_depth(view.depth)
-        seen = depth[v[inside].astype(int), u[inside].astype(int)]
-        # No return (NaN) or a return at least as far as the point: nothing in front of it.
-        if np.any(~np.isfinite(seen) | (seen >= z[inside] - OCCLUSION_MARGIN_M)):
-            return "in_sight"
-    return "occluded" if framed else "out_of_frame"
+        if np.any((z > 1e-3) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)):
+            return "occluded"
+    return "out_of_frame"
 
 
 def detected(detections, target: str) -> bool:
@@ -124,6 +113,38 @@ def cause(pixels: int, seen: bool, count: int, min_pixels: int, min_detections: 
     if count < min_detections:
         return "unconfirmed"
     return "confirmed"
+
+
+def footprint_distance(footprint: np.ndarray, xz: tuple[float, float]) -> float:
+    """Metres from a point to a footprint polygon (0 inside)."""
+    from lgr_simulator import planar
+
+    if planar.point_in_polygon(xz[0], xz[1], footprint):
+        return 0.0
+    a, b = planar.polygon_edges(footprint)
+    return float(planar.segment_distance(np.array([xz]), a, b).min())
+
+
+def explain(views, detections, objects: Iterable, instances: Iterable, target: str, success_distance_m: float,
+            min_pixels: int, min_detections: int) -> tuple[str, str | None]:
+    """What the robot knew at a viewpoint within success distance: (cause, sight), the sight only
+    for `not_visible` (module docstring). `views`, `detections`: that viewpoint's ViewsMessage and
+    DetectionsMessage; `objects`: the map's objects after it; `instances`: the ground truth's
+    instances of the target type (`object_type`, `position`, `size`, `footprint`); `target`: its
+    label."""
+    instances = list(instances)
+
+    def near(x: float, z: float) -> bool:
+        return any(footprint_distance(i.footprint, (x, z)) <= success_distance_m for i in instances)
+
+    pixels = target_pixels(views.views, instances[0].object_type) if instances else 0
+    found = cause(pixels, detected(detections, target), fused_count(objects, target, near), min_pixels, min_detections)
+    here = (views.pose.x, views.pose.z)
+    close = [i for i in instances if footprint_distance(i.footprint, here) <= success_distance_m]
+    if found != "not_visible" or not close:
+        return found, None
+    points = np.concatenate([box_points(i.position, i.size, i.footprint) for i in close])
+    return found, sight(views.views, points, pixels)
 
 
 @dataclass
