@@ -10,6 +10,7 @@ import sys
 
 import pytest
 
+from lgr_cli.evaluation.near_target import FIELDS as NEAR_FIELDS
 from lgr_cli.evaluation.stack import LocalStack
 
 from tests.conftest import HOUSES
@@ -29,7 +30,9 @@ def evaluate(out, mode: str, env: dict[str, str], jobs: int = 1) -> dict:
 
 
 def metrics(results: dict) -> list[dict]:
-    return [{k: v for k, v in e.items() if k != "wall_s"} for e in results["episodes"]]
+    """Every field but the wall time and the in-process-only ground-truth measure (near_target.py)."""
+    skip = {"wall_s", *NEAR_FIELDS}
+    return [{k: v for k, v in e.items() if k not in skip} for e in results["episodes"]]
 
 
 def test_inprocess_and_services_give_identical_metrics(tmp_path, local_stack_env) -> None:
@@ -39,6 +42,9 @@ def test_inprocess_and_services_give_identical_metrics(tmp_path, local_stack_env
     assert len(inprocess["episodes"]) == 4
     assert all(e["error"] is None for e in inprocess["episodes"] + services["episodes"])
     assert metrics(services) == metrics(inprocess)
+    # The ground-truth measure is in-process only: set there, None over the services.
+    assert all(e["left_near"] is not None for e in inprocess["episodes"])
+    assert all(e[f] is None for e in services["episodes"] for f in NEAR_FIELDS)
     assert {h: {p: (c["spl"], c["n"]) for p, c in cells.items()} for h, cells in services["summary"].items()} == \
         {h: {p: (c["spl"], c["n"]) for p, c in cells.items()} for h, cells in inprocess["summary"].items()}
     for mode in ("inprocess", "services"):
