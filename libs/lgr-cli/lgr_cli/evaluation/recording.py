@@ -97,6 +97,10 @@ class Recorded:
     def viewpoint_positions(self):
         return getattr(self.inner, "viewpoint_positions", None)
 
+    def episode_notes(self) -> dict:
+        notes = getattr(self.inner, "episode_notes", None)
+        return notes() if callable(notes) else {}
+
     async def reset(self, command: ResetCommand) -> ResetResult:
         self.recording.tap(keys.sim("reset", self.robot_id), command)
         if self.recording.view is not None:

@@ -29,6 +29,7 @@ from lgr_common.messages import (
 from lgr_navigator.measures import MEASURES, EpisodeOutcome, measure_episode
 
 from lgr_cli.evaluation.variants import parse_variant
+from lgr_cli.evaluation import near_target  # noqa: F401  (registers its measures before EpisodeRecord is built)
 
 log = logging.getLogger(__name__)
 
