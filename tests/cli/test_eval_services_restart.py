@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from lgr_cli.evaluation.near_target import FIELDS as NEAR_FIELDS
 from lgr_cli.evaluation.stack import LocalStack
 
 from tests.conftest import HOUSES
@@ -30,8 +31,10 @@ def eval_command(out: Path, mode: str) -> list[str]:
 
 
 def metrics(out: Path) -> list[dict]:
+    """Every field but the wall time and the in-process-only ground-truth measure (near_target.py)."""
     results = json.loads((out / "results.json").read_text())
-    return [{k: v for k, v in e.items() if k != "wall_s"} for e in results["episodes"]]
+    skip = {"wall_s", *NEAR_FIELDS}
+    return [{k: v for k, v in e.items() if k not in skip} for e in results["episodes"]]
 
 
 def simulator_pid(parent: int) -> int:

@@ -59,7 +59,7 @@ def test_a_measure_may_read_what_the_backend_noted(monkeypatch) -> None:
     monkeypatch.setattr("lgr_navigator.measures.MEASURES", dict(MEASURES))
     from lgr_navigator import measures
 
-    measures.measure("near_viewpoint", int | None, required=False)(lambda o: o.notes.get("near_viewpoint"))
-    noted = EpisodeOutcome(outcome(True, 4.0, 8.0).navigate, outcome(True, 4.0, 8.0).judge, 1.0, {"near_viewpoint": 3})
-    assert measures.measure_episode(noted)["near_viewpoint"] == 3
-    assert measures.measure_episode(outcome(True, 4.0, 8.0))["near_viewpoint"] is None
+    measures.measure("seen_from_m", float | None, required=False)(lambda o: o.notes.get("seen_from_m"))
+    noted = EpisodeOutcome(outcome(True, 4.0, 8.0).navigate, outcome(True, 4.0, 8.0).judge, 1.0, {"seen_from_m": 3.0})
+    assert measures.measure_episode(noted)["seen_from_m"] == 3.0
+    assert measures.measure_episode(outcome(True, 4.0, 8.0))["seen_from_m"] is None
