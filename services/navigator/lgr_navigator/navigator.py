@@ -196,32 +196,6 @@ class Navigator:
         return Decision(subgoal=reach.subgoal("frontier", chosen.goal, chosen.frontier.id), unreachable=unreachable,
                         absent=absent)
 
-    def _sighted_lookout(self, search: MapSearch, reach: ReachMap) -> Cell | None:
-        """The reachable cell nearest the robot between `memory_look_min_m` (plus the place's
-        extent) and `memory_look_m` from the active place, from which the place is in sight on
-        the map; None when none is (yet)."""
-        assert search.active is not None
-        place, extent = search.place_xz, search.active.extent_m
-        frame = reach.costmap.frame
-        rows, cols = disk_cells(frame, place[0], place[1], self.config.memory_look_m)
-        if not len(rows):
-            return None
-        xs, zs = frame.to_world(rows, cols)
-        costs = reach.distances.dist[rows, cols]
-        keep = np.isfinite(costs) & (np.hypot(xs - place[0], zs - place[1]) >= self.config.memory_look_min_m + extent)
-        if not keep.any():
-            return None
-        assert self._state is not None
-        grid = self._state.grid.to_numpy()
-        candidates = np.flatnonzero(keep)
-        seen = in_sight_from(grid, frame, np.stack([xs[candidates], zs[candidates]], axis=1), place,
-                             extent + 0.1)
-        if not seen.any():
-            return None
-        sighted = candidates[seen]
-        i = sighted[int(np.argmin(costs[sighted]))]
-        return int(rows[i]), int(cols[i])
-
     def replan(self, subgoal: Subgoal, pose: RobotPose) -> Decision:
         """After a bumper stop: the same goal from the new pose, around the new contact."""
         assert self._state is not None, "replan before decide"
@@ -278,6 +252,32 @@ class Navigator:
         if goal is not None:
             return reach.subgoal("recall", goal)
         return reach.approach([lookout], candidates)
+
+    def _sighted_lookout(self, search: MapSearch, reach: ReachMap) -> Cell | None:
+        """The reachable cell nearest the robot between `memory_look_min_m` (plus the place's
+        extent) and `memory_look_m` from the active place, from which the place is in sight on
+        the map; None when none is (yet)."""
+        assert search.active is not None
+        place, extent = search.place_xz, search.active.extent_m
+        frame = reach.costmap.frame
+        rows, cols = disk_cells(frame, place[0], place[1], self.config.memory_look_m)
+        if not len(rows):
+            return None
+        xs, zs = frame.to_world(rows, cols)
+        costs = reach.distances.dist[rows, cols]
+        keep = np.isfinite(costs) & (np.hypot(xs - place[0], zs - place[1]) >= self.config.memory_look_min_m + extent)
+        if not keep.any():
+            return None
+        assert self._state is not None
+        grid = self._state.grid.to_numpy()
+        candidates = np.flatnonzero(keep)
+        seen = in_sight_from(grid, frame, np.stack([xs[candidates], zs[candidates]], axis=1), place,
+                             extent + 0.1)
+        if not seen.any():
+            return None
+        sighted = candidates[seen]
+        i = sighted[int(np.argmin(costs[sighted]))]
+        return int(rows[i]), int(cols[i])
 
     def _lookout(self, reach: ReachMap) -> Subgoal | None:
         goal = self.lookouts.goal(reach)

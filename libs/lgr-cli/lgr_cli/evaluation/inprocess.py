@@ -51,6 +51,8 @@ from lgr_common.messages import (
 )
 from lgr_common.messages.base import Message
 from lgr_common.messages.ranking import RankRequest, RankResponse
+from lgr_common.vocabulary import label_of
+from lgr_perception.config import NoiseModel
 
 from lgr_cli.evaluation import bounds
 from lgr_cli.evaluation.near_target import NearTracker, explain
@@ -58,9 +60,9 @@ from lgr_cli.evaluation.runner import EpisodeTask
 from lgr_cli.evaluation.variants import PROFILE_ENV, PROFILES, Variant, parse_variant
 
 log = logging.getLogger(__name__)
-MIN_PIXELS = 50
+MIN_PIXELS = NoiseModel().min_pixel_area
 """What `not_visible` asks of a target instance when the detector has no noise model of its own
-(the semantic detector's `min_pixel_area`)."""
+(the semantic detector's default `min_pixel_area`)."""
 Tap = Callable[[str, Message], None]
 
 
@@ -210,8 +212,6 @@ class InProcessRobot:
         return self.simulator.ground_truth.footprint_distance(x, z, self._target_type)
 
     def _measure_near(self, views: ViewsMessage, detections, state: MapState) -> None:
-        from lgr_common.vocabulary import label_of
-
         near, target_type = self.near, self._target_type
         if near is None or target_type is None:
             return
