@@ -13,7 +13,7 @@ import threading
 import pytest
 
 from lgr_cli.evaluation.episodes import house_ref, make_tasks, parse_args, sample_inprocess
-from lgr_cli.evaluation.inprocess import InProcessRobot
+from lgr_cli.evaluation.inprocess import InProcessStack
 from lgr_cli.evaluation.runner import EpisodeRecord, run_task
 from lgr_cli.evaluation.workers import PoolReport, run_parallel
 
@@ -67,11 +67,14 @@ def undisturbed(tasks) -> dict[tuple[str, str], dict]:
     """The same episodes one after the other in this process (`lgr eval --jobs 1`)."""
     import asyncio
 
-    robot = InProcessRobot("eval0")
-    try:
-        records = [asyncio.run(run_task(robot, task)) for task in tasks]
-    finally:
-        robot.close()
+    async def run_all() -> list[EpisodeRecord]:
+        robot = InProcessStack().robot("eval0")
+        try:
+            return [await run_task(robot, task) for task in tasks]
+        finally:
+            await robot.aclose()
+
+    records = asyncio.run(run_all())
     assert not any(r.error for r in records)
     return metrics(records)
 

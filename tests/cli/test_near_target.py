@@ -76,22 +76,33 @@ def test_an_episode_started_by_the_target_is_measured_from_ground_truth(monkeypa
     the bed behind the wall (the success distance is straight-line)."""
     monkeypatch.setenv("LGR_SIM_RENDERER", "tiny")
     monkeypatch.setenv("LGR_SIM_MESHES", "false")
-    from lgr_cli.evaluation.episodes import house_ref
-    from lgr_cli.evaluation.inprocess import InProcessRobot
+    from lgr_simulator.settings import SimulatorSettings
+    from lgr_simulator.simulator import Simulator
 
-    robot = InProcessRobot("near0")
+    from lgr_cli.evaluation.episodes import house_ref
+    from lgr_cli.evaluation.inprocess import InProcessStack
+
+    ref = house_ref(HOUSES_DIR / "procthor_4room_mq1.json", inline=False)
+    simulator = Simulator("sampler", SimulatorSettings.load().config())
     try:
-        ref = house_ref(HOUSES_DIR / "procthor_4room_mq1.json", inline=False)
-        robot.simulator.load_house(ref)
-        truth = robot.simulator.ground_truth
+        simulator.load_house(ref)
+        truth = simulator.ground_truth
         region = truth.success_region("Bed") & truth.reachable()
         cells = np.argwhere(region)
         x, z = truth.frame.to_world(*(int(v) for v in cells[len(cells) // 2]))
-        spec = EpisodeSpec(house_id=ref.house_id, index=0, episode_id="near-e0", start=RobotPose(x=x, z=z, yaw_deg=0.0),
-                           target="bed", target_type="Bed", shortest_path_m=1.0)
-        record = asyncio.run(run_task(robot, EpisodeTask(spec, ref, "random@shuffled", 0, max_viewpoints=3)))
     finally:
-        robot.close()
+        simulator.close()
+    spec = EpisodeSpec(house_id=ref.house_id, index=0, episode_id="near-e0", start=RobotPose(x=x, z=z, yaw_deg=0.0),
+                       target="bed", target_type="Bed", shortest_path_m=1.0)
+
+    async def run() -> EpisodeRecord:
+        robot = InProcessStack().robot("near0")
+        try:
+            return await run_task(robot, EpisodeTask(spec, ref, "random@shuffled", 0, max_viewpoints=3))
+        finally:
+            await robot.aclose()
+
+    record = asyncio.run(run())
     assert record.error is None
     assert record.near_viewpoint == 0 and record.near_cause in CAUSES
     assert (record.near_sight in SIGHTS) == (record.near_cause == "not_visible")

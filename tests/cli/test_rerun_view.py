@@ -95,7 +95,9 @@ def test_lgr_eval_record_writes_every_message_of_every_episode(evaluation) -> No
     assert counts["lgr/eval0/views"] == counts["lgr/eval0/detections"] == counts["lgr/eval0/map"] == viewpoints
     assert counts["lgr/eval0/sim/reset"] == 2 and counts["lgr/eval0/sim/judge"] == 2
     assert counts["lgr/eval0/navigator/run"] == 4  # each command and its result
-    assert counts["lgr/eval0/pose"] == counts["lgr/eval0/sim/move"] >= 1
+    # The simulator publishes a pose after every reset and every move.
+    assert counts["lgr/eval0/pose"] == counts["lgr/eval0/sim/reset"] + counts["lgr/eval0/sim/move"]
+    assert counts["lgr/eval0/sim/move"] >= 1
     results = [r.message for r in read_bag(rrd.with_suffix(".mcap"), ["lgr/*/navigator/run"])
                if isinstance(r.message, NavigateResult)]
     assert sorted(r.policy for r in results) == ["lgr-fused", "random"]

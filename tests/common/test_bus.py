@@ -162,3 +162,38 @@ async def test_loopback_delivers_in_publication_order_to_every_matching_subscrib
         a.session
     a.close()
     b.close()
+
+
+async def test_a_watcher_sees_valid_messages_in_order_and_counts_garbage(pair):
+    a, b = pair
+    seen: list[float] = []
+    b.watch(keys.pose(), PoseMessage, lambda received: seen.append(received.message.pose.x))
+    sub = b.subscribe(keys.pose(), PoseMessage, latest=False)
+    await connected(a, sub, keys.pose("r1"), pose(0.0))
+    a.publish_bytes(keys.pose("r1"), b"\x00garbage\xff")
+    for x in (1.0, 2.0, 3.0):
+        a.publish(keys.pose("r1"), pose(x))
+    await until(lambda: seen[-1:] == [3.0])
+    assert [x for x in seen if x > 0] == [1.0, 2.0, 3.0]
+    assert b.counters.get("bus_invalid", key_expr=keys.pose()) == 1  # the watcher's (a subscription counts when read)
+
+
+async def test_on_the_loopback_a_watcher_has_seen_a_publication_before_the_answer_that_follows_it():
+    network = Loopback()
+    service, client = LoopbackBus(network), LoopbackBus(network)
+    seen: list[float] = []
+    client.watch(keys.pose(), PoseMessage, lambda received: seen.append(received.message.pose.x))
+
+    async def capture(command: CaptureCommand, key: str) -> CaptureResult:
+        service.publish(keys.pose("r1"), pose(float(command.viewpoint)))
+        return CaptureResult(episode_id=command.episode_id, viewpoint=command.viewpoint)
+
+    service.queryable(keys.sim("capture"), CaptureCommand, capture)
+    asked: list[str] = []
+    network.watch_queries(lambda key, payload: asked.append(key))
+    for viewpoint in (1, 2, 3):
+        await client.query(keys.sim("capture", "r1"), CaptureCommand(episode_id="e", viewpoint=viewpoint), CaptureResult)
+        assert seen[-1] == float(viewpoint)
+    assert asked == [keys.sim("capture", "r1")] * 3
+    service.close()
+    client.close()

@@ -6,8 +6,8 @@
     view.close()                                   # flush; a file sink merges its recordings
 
 It is fed by a bus tap (`lgr rerun`, started by `lgr up --rerun`; `lgr eval --mode services
---rerun`) or, in `lgr eval --mode inprocess --rerun`, by the in-process robot at the points where
-the services would publish: the same messages, the same entities. Every episode is a recording
+--rerun`) or, in `lgr eval --mode inprocess --rerun`, by the in-process stack, which watches what
+its services publish on its loopback bus: the same messages, the same entities. Every episode is a recording
 of its own (application `lgr`, recording id `{robot}/{episode}`), on the timeline `viewpoint`
 (and `sim_time`, the simulator's clock, where a message has it). Entities of a recording:
 

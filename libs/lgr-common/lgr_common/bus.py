@@ -204,6 +204,12 @@ class Loopback:
     def __init__(self) -> None:
         self._subscribers: list[tuple[zenoh.KeyExpr, Deliver]] = []
         self._queryables: list[tuple[zenoh.KeyExpr, Callable[[Request], None]]] = []
+        self._asked: list[Deliver] = []
+
+    def watch_queries(self, deliver: Deliver) -> None:
+        """Call `deliver(key, payload)` for every query sent on this network, as it is sent (a
+        recording of what robots are asked; on Zenoh a subscriber never sees queries)."""
+        self._asked.append(deliver)
 
     @staticmethod
     def _remove(entries: list, entry: tuple) -> Callable[[], None]:
@@ -239,6 +245,8 @@ class LoopbackTransport:
 
     def get(self, key: str, payload: bytes, timeout_s: float, on_reply: Callable[[bool, bytes], None],
             on_done: Callable[[], None]) -> None:
+        for deliver in self.network._asked:
+            deliver(key, payload)
         asked = zenoh.KeyExpr(key)
         targets = [handler for key_expr, handler in self.network._queryables if key_expr.intersects(asked)]
         if not targets:
@@ -431,6 +439,29 @@ class Bus:
         subscription = Subscription(self, key_expr, model, latest, capacity)
         self._subscriptions.append(subscription)
         return subscription
+
+    def watch(self, key_expr: str, model: type[M], callback: Callable[[Received[M]], None]) -> None:
+        """Call `callback(received)` on the loop for every valid message on `key_expr` as it is
+        delivered, in delivery order, with no queue and no task between (an observer that must
+        have seen a publication before the publisher's next answer is read: on a LoopbackBus a
+        publication is delivered before any reply sent after it). Invalid messages are dropped
+        and counted as on a subscription; a failing callback is logged and counted."""
+
+        def deliver(key: str, payload: bytes) -> None:
+            try:
+                message = wire.decode(model, payload)
+            except ContractError as exc:
+                self.counters.inc("bus_invalid", key_expr=key_expr)
+                log.warning("dropped invalid message on %s: %s", key, exc)
+                return
+            self.counters.inc("bus_received", key_expr=key_expr)
+            try:
+                callback(Received(key, message))
+            except Exception:
+                self.counters.inc("handler_errors", key_expr=key_expr)
+                log.exception("watcher failed on %s", key)
+
+        self._undeclare.append(self.transport.subscribe(key_expr, deliver))
 
     # -- queryables ----------------------------------------------------------------------------
     def queryable(self, key_expr: str, model: type[M], handler: Callable[[M, str], Awaitable[Message]]) -> None:

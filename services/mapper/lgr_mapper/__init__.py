@@ -1,7 +1,7 @@
 """LGR mapper service: occupancy grid, frontier list and its rules, fused reciprocal-rank score
 map, object memory.
 
-The in-process API (what `lgr eval --mode inprocess` calls):
+The core's API (what the service, the benchmarks and the tests call):
 
     from lgr_mapper import MapperConfig, MapperCore, process_viewpoint
 """

@@ -27,6 +27,8 @@ from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import httpx
+
 from lgr_common import keys
 from lgr_common.bus import Bus, Received
 from lgr_common.errors import ContractError, EpisodeError, LgrError
@@ -231,6 +233,10 @@ class MapperService:
                  set_status: Callable[[str, str], None] | None = None, mrid: Mrid | None = None) -> None:
         self.settings, self.config, self.bus, self.counters, self.store = settings, config, bus, counters, store
         self.mrid = mrid
+        """The site memory the queryables answer from and viewpoints feed (swappable: an
+        evaluation's sequence starts from a fresh one)."""
+        self.clock: Callable[[ViewsMessage], float] = lambda views: time.time()
+        """MRID's time of a viewpoint: the wall clock; an evaluation gives simulated time."""
         self._rank = rank
         self._set_status = set_status or (lambda status, detail: None)
         self.robots: dict[str, RobotMapper] = {}
@@ -246,10 +252,9 @@ class MapperService:
         bus.queryable(keys.mapper("snapshot"), SnapshotQuery, self._snapshot)
         bus.queryable(keys.mapper("feedback"), FrontierFeedback, self._feedback)
         if self.mrid is not None:
-            mrid = self.mrid
-            bus.queryable(keys.mapper("recall"), RecallQuery, lambda query, key: mrid.recall(query))
-            bus.queryable(keys.mapper("absent"), AbsenceReport, lambda report, key: mrid.absent(report))
-            bus.queryable(keys.mapper("qom"), QomQuery, lambda query, key: mrid.qom(query))
+            bus.queryable(keys.mapper("recall"), RecallQuery, lambda query, key: self.mrid.recall(query))
+            bus.queryable(keys.mapper("absent"), AbsenceReport, lambda report, key: self.mrid.absent(report))
+            bus.queryable(keys.mapper("qom"), QomQuery, lambda query, key: self.mrid.qom(query))
 
     async def observe(self, core: MapperCore, views: ViewsMessage, detections: DetectionsMessage | None) -> None:
         """Feed MRID with a viewpoint just mapped (its episode's site, if any); a failure is
@@ -257,7 +262,7 @@ class MapperService:
         if self.mrid is None or core.site is None:
             return
         try:
-            await self.mrid.observe_viewpoint(core, views, detections, time.time())
+            await self.mrid.observe_viewpoint(core, views, detections, self.clock(views))
         except Exception:
             self.counters.inc("mrid_failures")
             log.exception("MRID could not take viewpoint %d of %s", views.viewpoint, views.episode_id)
@@ -342,11 +347,15 @@ class MapperService:
         return await answer
 
 
-async def main(ctx: ServiceContext[MapperSettings], http_host: str | None = None, http_port: int | None = None) -> None:
+async def main(ctx: ServiceContext[MapperSettings], http_host: str | None = None, http_port: int | None = None,
+               ranker_transport: httpx.AsyncBaseTransport | None = None) -> MapperService:
+    """The mapper on `ctx.bus`; returns the service. `ranker_transport` carries the ranker
+    client's requests instead of the network (the in-process evaluation gives an
+    `httpx.ASGITransport` to the ranker's app: the same client, no socket)."""
     settings = ctx.settings
     config = settings.mapper_config()
     token = settings.ranker_auth_token.get_secret_value() if settings.ranker_auth_token else None
-    client = RankerClient(settings.ranker_url, settings.mapper_ranker_timeout_s, token)
+    client = RankerClient(settings.ranker_url, settings.mapper_ranker_timeout_s, token, transport=ranker_transport)
     store = open_store(settings.redis_url, "lgr:mapper") if settings.redis_url else None
 
     def set_status(status: str, detail: str) -> None:
@@ -369,3 +378,4 @@ async def main(ctx: ServiceContext[MapperSettings], http_host: str | None = None
     log.info("mapper ready: ranker at %s, snapshots %s", settings.ranker_url,
              "in Redis" if store is not None else "off (no LGR_REDIS_URL)")
     ctx.status = "ok"
+    return service

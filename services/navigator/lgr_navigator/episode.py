@@ -2,8 +2,8 @@
 the budget is spent, no frontier is left, or the robot is stuck.
 
 `run_episode` talks to the world only through two small ports, so the same loop drives the
-simulator and mapper in one process (`lgr eval --mode inprocess`), over Zenoh (the navigator
-service), or fakes in tests:
+simulator and mapper through the navigator service's bus adapters (over Zenoh, or the LoopbackBus
+of `lgr eval --mode inprocess`), or fakes in tests:
 
     SimulatorPort.capture(CaptureCommand) -> CaptureResult     (8 views published/handed on)
     SimulatorPort.move(MoveCommand) -> MoveResult              (stops on a bumper contact)

@@ -4,8 +4,8 @@
     response = await ranker.rank(request)                # deterministic: same request, same answer
     await ranker.close()
 
-Used inline by the REST API, by every worker, and in one process by `lgr eval --mode
-inprocess`. It normalises the request (`lgr_ranker.query`), answers from the cache when it can,
+Used inline by the REST API (which `lgr eval --mode inprocess` serves in its own process, over
+an ASGI transport), and by every worker. It normalises the request (`lgr_ranker.query`), answers from the cache when it can,
 else asks the backend (which follows the paper's two steps and always returns a permutation),
 turns the ranking into reciprocal-rank scores 1/(k + r), caches and counts. A backend that
 fails raises `BackendError`; nothing is cached then.

@@ -47,6 +47,11 @@ class Robot:
         self._simulator: Simulator | None = None
         self._config = config
 
+    @property
+    def simulator(self) -> Simulator | None:
+        """The robot's Simulator once its first command made it (read it between commands only)."""
+        return self._simulator
+
     async def call(self, fn: Callable[[Simulator], T]) -> T:
         def run() -> T:
             if self._simulator is None:
@@ -136,7 +141,12 @@ class SimulatorService:
 
 
 async def main(ctx: ServiceContext[SimulatorSettings]) -> None:
-    settings = ctx.settings if isinstance(ctx.settings, SimulatorSettings) else SimulatorSettings()
+    start(ctx, ctx.settings if isinstance(ctx.settings, SimulatorSettings) else SimulatorSettings())
+
+
+def start(ctx: ServiceContext, settings: SimulatorSettings) -> SimulatorService:
+    """Declare the simulator's queryables on `ctx.bus`; returns the service (whose robots an
+    in-process evaluation reads the ground truth of)."""
     service = SimulatorService(ctx, settings)
     bus = ctx.bus
     handlers = {"reset": (ResetCommand, service.reset), "capture": (CaptureCommand, service.capture),
@@ -149,3 +159,4 @@ async def main(ctx: ServiceContext[SimulatorSettings]) -> None:
     ctx.status = "ok"
     log.info("simulator ready for %s (renderer %s, %dx%d, HFOV %g)", ", ".join(settings.sim_robots) or "every robot",
              settings.sim_renderer, settings.sim_width, settings.sim_height, settings.sim_hfov_deg)
+    return service

@@ -13,7 +13,7 @@ Success is Habitat's: the robot's own stop within 1.0 m of an instance (DESIGN Â
 
 Episodes come from the simulator's sampler (seeded, geodesic start-target distance >= 3 m), the
 same set for every policy. Each is: reset the simulator, let the navigator drive, judge with the
-simulator's ground truth. `--mode inprocess` wires the five cores in this process (J worker
+simulator's ground truth. `--mode inprocess` runs the services themselves in this process, on a LoopbackBus (J worker
 processes with `--jobs J`, or Ray tasks on a cluster with `--executor ray`: `ray_executor.py`);
 `--mode services` drives the running services (`lgr up`) with J robots at once. All give the
 same metrics for the same seed (wall time aside). `--houses-from DIR|GLOB` adds a folder of
@@ -321,16 +321,16 @@ async def run_inprocess(args: argparse.Namespace, progress: Progress) -> dict:
     houses = [house_ref(p, inline=False) for p in args.house]
     tasks = progress.start(make_tasks(args, await sample_inprocess(houses, args.episodes, args.seed)))
     if args.jobs == 1:
-        from lgr_cli.evaluation.inprocess import InProcessRobot
+        from lgr_cli.evaluation.inprocess import InProcessStack
 
         recording = getattr(args, "recording", None)
-        robot = InProcessRobot("eval0", tap=recording.tap if recording else None)
+        robot = InProcessStack(tap=recording.tap if recording else None).robot("eval0")
         backend = recording.backend(robot) if recording else robot
         try:
             for task in tasks:
                 progress.update(await _guarded(backend, task))
         finally:
-            robot.close()
+            await robot.aclose()
         return extra
     from lgr_cli.evaluation.workers import PoolReport, run_parallel
 
@@ -404,7 +404,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         LgrSettings.load()
     setup_logging("eval", args.log_level)
-    os.environ[PROFILE_ENV] = args.profile  # read by every in-process robot, workers included
+    os.environ[PROFILE_ENV] = args.profile  # read by every in-process stack, workers included
     command = "lgr eval " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     if args.sequence:
         from lgr_cli.evaluation import sequences

@@ -1,62 +1,73 @@
-"""`--mode inprocess`: the five cores wired directly in one process, no transport.
+"""`--mode inprocess`: the services themselves, in this process, on a `LoopbackBus`.
 
-    Simulator --views--> Detector --detections--> MapperCore (+ Ranker) --map--> navigator core
-        ^------------------------------ capture / move ------------------------------'
+    simulator --views--> perception --detections--> mapper --map--> navigator
+        ^                                             | HTTP (httpx ASGITransport, no socket)
+        |                                             v
+        '----------- capture / move --------    ranker app (`create_app`)
 
-`InProcessRobot` is one robot: it implements the navigator's two ports (`SimulatorPort`,
-`MapperPort`) over the cores, exactly as the services do over Zenoh (views then detections into
-`process_viewpoint`, poses into `MapperCore.on_pose`, a feedback with the target starting the
-episode's map), and the evaluator's `Backend` on top. Every core is configured from the same
-`LGR_*` settings classes the services read, so both modes run the same configuration.
+`InProcessStack` starts the services' own entry points in the running event loop, each on a
+`LoopbackBus` of one in-memory `Loopback` network: the simulator's and the navigator's `main`,
+perception's serve core (`start`, given the evaluation's detector), the mapper's `main` with an
+`httpx.ASGITransport` to the ranker's `create_app` (the mapper's own HTTP client, no socket). The
+evaluator drives them exactly as `--mode services` drives the running services: through a
+`ServicesRobot` on a bus of its own. The two modes differ only in the transport under the bus,
+so they give the same episodes by construction (`tests/cli/test_eval_inprocess.py`). Every
+service reads the same `LGR_*` settings classes it reads as a process.
 
-`--jobs J` runs J worker processes, one robot each (`lgr_cli.evaluation.workers`); an episode's
+`--jobs J` runs J worker processes, one stack each (`lgr_cli.evaluation.workers`); an episode's
 result does not depend on which worker ran it (every seed comes from the episode, never from the
 worker or the order).
 
-A task's variant (`lgr_cli.evaluation.variants`) picks the ranker behind the mapper (the real
-one, or an evaluation bound of `lgr_cli.evaluation.bounds`) and the perception noise; the run's
-profile (`LGR_EVAL_PROFILE`) overrides core settings for every episode.
+What only an evaluation has plugs in where a service takes a part, never inside a service (no
+service package imports `lgr_cli`):
+
+- a task's variant (`lgr_cli.evaluation.variants`) picks the ranker behind the ranker app
+  (`EvaluationRanker`: the real `Ranker`, or an evaluation bound of `lgr_cli.evaluation.bounds`,
+  which reads the simulator's ground truth and the mapper's frontiers) and the perception noise
+  (`VariantDetector`, the detector perception serves);
+- the run's profile (`LGR_EVAL_PROFILE`) overrides core settings of the mapper and the navigator;
+- the near-target measure (near_target.py), the pictures' viewpoints and `--rerun`/`--record`
+  watch the robot's views, detections, poses and maps on the evaluator's bus (`Bus.watch`: each
+  is seen as it is delivered, before the answer that follows it).
 """
 
 from __future__ import annotations
 
 import asyncio
-import dataclasses
+import contextlib
 import logging
 import math
 import os
 from collections.abc import Callable
 
-from lgr_common import keys
-from lgr_common.errors import ContractError, EpisodeError
+from lgr_common import keys, wire
+from lgr_common.bus import Bus, Loopback, LoopbackBus, Received
 from lgr_common.messages import (
-    AbsenceReport,
-    CaptureCommand,
-    CaptureResult,
+    DetectionsMessage,
     EpisodesQuery,
     EpisodesResult,
-    FrontierFeedback,
     JudgeQuery,
     JudgeResult,
     MapState,
     MoveCommand,
-    MoveResult,
     NavigateCommand,
     NavigateResult,
-    RecallQuery,
-    RecallResult,
+    PoseMessage,
     ResetCommand,
     ResetResult,
     ViewsMessage,
 )
+from lgr_common.errors import ContractError
 from lgr_common.messages.base import Message
 from lgr_common.messages.ranking import RankRequest, RankResponse
+from lgr_common.metrics import Counters
 from lgr_common.vocabulary import label_of
 from lgr_perception.config import NoiseModel
 
 from lgr_cli.evaluation import bounds
 from lgr_cli.evaluation.near_target import NearTracker, explain
 from lgr_cli.evaluation.runner import EpisodeTask
+from lgr_cli.evaluation.services import ServicesRobot
 from lgr_cli.evaluation.variants import PROFILE_ENV, PROFILES, Variant, parse_variant
 
 log = logging.getLogger(__name__)
@@ -66,75 +77,75 @@ MIN_PIXELS = NoiseModel().min_pixel_area
 Tap = Callable[[str, Message], None]
 
 
-class InProcessRobot:
-    """One robot's simulator, detector, mapper and ranker, and the navigator driving them."""
+def profile_settings(core, overrides: dict[str, object]) -> dict[str, object]:
+    """A profile's overrides of a core's config fields as that service's settings (`core`: its
+    `CoreFields`), so the service builds the profile's config from its own settings."""
+    names = core.names()
+    unknown = sorted(set(overrides) - set(names))
+    if unknown:
+        raise ValueError(f"profile fields {unknown} are not settings of {core.config.__name__}")
+    return {names[field]: value for field, value in overrides.items()}
 
-    def __init__(self, robot_id: str = "robot0", tap: Tap | None = None, renderer: str | None = None,
-                 mrid=None) -> None:
-        """`renderer` overrides LGR_SIM_RENDERER (`tiny` for a house whose EGL workers crash);
-        `mrid` (an `lgr_mapper.mrid.Mrid`, shared by robots of a site) is the memory episodes
-        with a site feed and ask (`lgr eval --sequence`, `sequences.py`)."""
-        # Imported here: a service package is only needed when this mode runs.
-        from lgr_mapper.settings import MapperSettings
-        from lgr_navigator.settings import NavigatorSettings
+
+class VariantDetector:
+    """The detector perception serves in process: the one of the current variant's noise (each
+    built once, on the loop, when a variant first names it)."""
+
+    def __init__(self) -> None:
         from lgr_perception.detector import build_detector
         from lgr_perception.settings import PerceptionSettings
-        from lgr_ranker.core import Ranker
-        from lgr_ranker.settings import RankerSettings
-        from lgr_simulator.settings import SimulatorSettings
-        from lgr_simulator.simulator import Simulator
 
-        self.robot_id = robot_id
-        self.tap = tap
-        """Told `(key, message)` where the services would publish (`lgr eval --rerun`)."""
-        config = SimulatorSettings.load().config()
-        if renderer is not None:
-            config = dataclasses.replace(config, render=dataclasses.replace(config.render, renderer=renderer))
-        self.renderer_choice = renderer
-        self.simulator = Simulator(robot_id, config)
-        self._detectors = {None: build_detector(PerceptionSettings.load().config())}
-        self._build_detector = lambda noise: build_detector(PerceptionSettings(perception_noise=noise).config())
-        self.ranker = Ranker.from_settings(RankerSettings.load())
-        profile = PROFILES[os.environ.get(PROFILE_ENV) or "default"]
-        self.mapper_config = dataclasses.replace(MapperSettings.load().mapper_config(), **profile.get("mapper", {}))
-        self.navigator_config = dataclasses.replace(NavigatorSettings.load().config(), **profile.get("navigator", {}))
-        self.core = None  # the MapperCore of the current episode
-        self.viewpoint_positions: list[tuple[float, float]] = []
-        """Where the current episode's viewpoints were captured (for its picture)."""
-        self._views: ViewsMessage | None = None
-        self._task: EpisodeTask | None = None
-        self._variant = Variant("random")
+        self._build = lambda noise: build_detector(PerceptionSettings.load(**(
+            {"perception_noise": noise} if noise is not None else {})).config())
+        self._detectors = {None: self._build(None)}
+        self.current = self._detectors[None]
+        self.name = self.current.name
+
+    def choose(self, noise: str | None) -> None:
+        if noise not in self._detectors:
+            self._detectors[noise] = self._build(noise)
+        self.current = self._detectors[noise]
+
+    def detect(self, views: ViewsMessage) -> DetectionsMessage:
+        return self.current.detect(views)
+
+
+class EvaluationRanker:
+    """The ranker the ranker app serves in process: the real `Ranker` for the `service` ranker,
+    else the variant's bound (bounds.py), which reads what only the evaluation knows."""
+
+    def __init__(self, stack: InProcessStack, real) -> None:
+        self.stack, self.real = stack, real
         self._room_ranker = None  # built on the first room-oracle request
         self._room_lock = asyncio.Lock()
-        self.mrid = mrid
-        self.last_memory_tries: int | None = None
-        """The last episode's `NavigateResult.memory_tries` (for sequence records)."""
-        self.memory_time_s = 0.0
-        """Added to each viewpoint's simulated time for MRID's clock (set per query by sequences.py)."""
-        self.near: NearTracker | None = None
-        """The current episode's "stood within success distance" measure (near_target.py)."""
-        self._path_m = 0.0
-        self._target_type: str | None = None
 
     @property
-    def detector(self):
-        """The detector of the current variant's noise (built once per noise)."""
-        noise = self._variant.noise
-        if noise not in self._detectors:
-            self._detectors[noise] = self._build_detector(noise)
-        return self._detectors[noise]
+    def backend(self):
+        return self.real.backend
 
-    def select(self, task: EpisodeTask) -> None:
-        """The next episode's variant (called before its reset)."""
-        self._task = task
-        self._variant = parse_variant(task.policy)
+    async def warm_up(self) -> None:
+        await self.real.warm_up()
+
+    async def cached(self, request: RankRequest) -> RankResponse | None:
+        return None
+
+    async def close(self) -> None:
+        await self.real.close()
+        if self._room_ranker is not None:
+            await self._room_ranker.close()
 
     async def rank(self, request: RankRequest) -> RankResponse:
-        """The mapper's ranker for the current variant."""
-        ranker = self._variant.ranker
+        stack = self.stack
+        ranker = stack.variant.ranker
+        response = await self._rank(request, ranker)
+        if stack.on_rank is not None:
+            stack.on_rank(request, response)
+        return response
+
+    async def _rank(self, request: RankRequest, ranker: str) -> RankResponse:
         if ranker == "service":
-            return await self.ranker.rank(request)
-        task, views = self._task, self._views
+            return await self.real.rank(request)
+        task, views = self.stack.task, self.stack.views
         assert task is not None and views is not None
         if ranker == "room-oracle":
             return await self._room_oracle_rank(request)
@@ -143,7 +154,7 @@ class InProcessRobot:
         elif ranker == "frontier":
             order = bounds.frontier_order(request)
         else:
-            order = self._oracle_order(request, task, (views.pose.x, views.pose.z))
+            order = self.oracle_order(request, task, (views.pose.x, views.pose.z))
         return bounds.respond(request, order, ranker)
 
     async def _room_oracle_rank(self, request: RankRequest) -> RankResponse:
@@ -160,11 +171,12 @@ class InProcessRobot:
                 raise ValueError(f"room-oracle wraps the embedding backend, not {config.backend!r}")
             backend = bounds.room_oracle_backend(EmbeddingBackend).from_config(config)
             self._room_ranker = Ranker(backend, cache=None, prompt_style=config.prompt_style)
-        assert self._views is not None
-        rooms = [(room.room_type, room.polygon) for room in self.simulator.house.rooms]
+        stack = self.stack
+        assert stack.views is not None
+        rooms = [(room.room_type, room.polygon) for room in stack.simulator.house.rooms]
         given = {}
-        for view in self._views.views:
-            scan = scan_view(view, self.mapper_config)
+        for view in stack.views.views:
+            scan = scan_view(view, stack.mapper_config)
             room = bounds.view_room(scan.obstacles, (float(scan.origin[0]), float(scan.origin[2])), rooms,
                                     planar.points_in_polygon)
             if room is not None:
@@ -173,13 +185,13 @@ class InProcessRobot:
             self._room_ranker.backend.given = given
             return await self._room_ranker.rank(request)
 
-    def _oracle_order(self, request: RankRequest, task: EpisodeTask, xz: tuple[float, float]) -> list[int]:
-        targets, frontier_distance = self._oracle_truth(task)
-        return bounds.oracle_order(request, xz, targets, self.mapper_config.sector_deg, frontier_distance)
+    def oracle_order(self, request: RankRequest, task: EpisodeTask, xz: tuple[float, float]) -> list[int]:
+        targets, frontier_distance = self.oracle_truth(task)
+        return bounds.oracle_order(request, xz, targets, self.stack.mapper_config.sector_deg, frontier_distance)
 
-    def _oracle_truth(self, task: EpisodeTask) -> tuple[list[bounds.Target], Callable[[str], float]]:
+    def oracle_truth(self, task: EpisodeTask) -> tuple[list[bounds.Target], Callable[[str], float]]:
         """What the oracle reads: the target's instances and a frontier's distance to the target."""
-        truth = self.simulator.ground_truth
+        truth = self.stack.simulator.ground_truth
         frame = truth.frame
 
         def lookup(field) -> callable:
@@ -196,8 +208,9 @@ class InProcessRobot:
         targets = [bounds.Target((i.position[0], i.position[2]), lookup(truth.instance_field(i)))
                    for i in truth.instances_of(task.spec.target_type)]
         to_target = lookup(truth.distance_field(task.spec.target_type))
-        frontiers = {f"{bounds.FRONTIER_PREFIX}{f.id}": f for f in self.core.frontiers} if self.core else {}
-        occupancy = self.core.occupancy.frame if self.core else None
+        core = self.stack.core
+        frontiers = {f"{bounds.FRONTIER_PREFIX}{f.id}": f for f in core.frontiers} if core else {}
+        occupancy = core.occupancy.frame if core else None
 
         def frontier_distance(candidate_id: str) -> float:
             frontier = frontiers.get(candidate_id)
@@ -207,6 +220,191 @@ class InProcessRobot:
 
         return targets, frontier_distance
 
+
+RankSeen = Callable[[RankRequest, RankResponse], None]
+OpenBus = Callable[[str | None, Counters], Bus]
+
+
+class InProcessStack:
+    """The five services on a loopback network, and the evaluator's bus over them; `robot(id)`
+    is one robot's Backend. One episode runs at a time (robots of a stack take turns: the
+    variant, the views watched and the measure are those of the episode now running)."""
+
+    def __init__(self, tap: Tap | None = None, renderer: str | None = None, on_rank: RankSeen | None = None,
+                 open_bus: OpenBus | None = None) -> None:
+        """`renderer` overrides LGR_SIM_RENDERER (`tiny` for a house whose EGL workers crash);
+        `tap` is told `(key, message)` for every view, detection, pose and map the services
+        publish (`lgr eval --rerun/--record`); `on_rank(request, response)` for every ranking
+        the ranker app answers (ranking_quality.py). `open_bus(service, counters)` opens each
+        service's bus and (service None) the evaluator's, inside the loop; default: LoopbackBuses
+        of one Loopback network (a test runs the stack on Zenoh buses to compare)."""
+        self.tap, self.renderer_choice, self.on_rank = tap, renderer, on_rank
+        self._open_bus = open_bus
+        self._exit = contextlib.AsyncExitStack()
+        self._contexts: list = []
+        self._started = False
+        self.robot_id: str | None = None
+        """The robot whose episode runs now."""
+        self.task: EpisodeTask | None = None
+        self.variant = Variant("random")
+        self.views: ViewsMessage | None = None
+        """The current episode's last views (what the bounds rank and the near measure reads)."""
+        self.detections: DetectionsMessage | None = None
+        """The current episode's last detections."""
+        self.viewpoint_positions: list[tuple[float, float]] = []
+        """Where the current episode's viewpoints were captured (for its picture)."""
+        self.near: NearTracker | None = None
+        """The current episode's "stood within success distance" measure (near_target.py)."""
+        self._episode_id: str | None = None
+        self._path_m = 0.0
+        self._target_type: str | None = None
+
+    def robot(self, robot_id: str) -> StackRobot:
+        return StackRobot(self, robot_id)
+
+    # -- the services ----------------------------------------------------------------------------
+    async def start(self) -> None:
+        """Start the services in the running loop (a robot's first Backend call does it)."""
+        if self._started:
+            return
+        self._started = True
+        # Imported here: a service package is only needed when this mode runs.
+        import httpx
+        from lgr_common.service import ServiceContext
+        from lgr_mapper import service as mapper_service
+        from lgr_mapper.settings import CORE as MAPPER_CORE
+        from lgr_mapper.settings import MapperSettings
+        from lgr_navigator import service as navigator_service
+        from lgr_navigator.settings import CORE as NAVIGATOR_CORE
+        from lgr_navigator.settings import NavigatorSettings
+        from lgr_perception import service as perception_service
+        from lgr_perception.settings import PerceptionSettings
+        from lgr_ranker.api import create_app
+        from lgr_ranker.core import Ranker
+        from lgr_ranker.settings import RankerSettings
+        from lgr_simulator import service as simulator_service
+        from lgr_simulator.settings import SimulatorSettings
+
+        profile = PROFILES[os.environ.get(PROFILE_ENV) or "default"]
+        simulator_settings = SimulatorSettings.load(**({"sim_renderer": self.renderer_choice}
+                                                       if self.renderer_choice is not None else {}))
+        # No Redis and no MRID HTTP port for an evaluation's mapper: its maps live in this process.
+        mapper_settings = MapperSettings.load(redis_url=None, mapper_http_port=None,
+                                              **profile_settings(MAPPER_CORE, profile.get("mapper", {})))
+        navigator_settings = NavigatorSettings.load(**profile_settings(NAVIGATOR_CORE, profile.get("navigator", {})))
+        ranker_settings = RankerSettings.load()
+        self.mapper_config = mapper_settings.mapper_config()
+        self.navigator_config = navigator_settings.config()
+        self.success_distance_m = simulator_settings.config().success_distance_m
+
+        if self._open_bus is None:
+            network = Loopback()
+            open_bus: OpenBus = lambda service, counters: LoopbackBus(network, counters)  # noqa: E731
+            if self.tap is not None:
+                network.watch_queries(self._on_query)
+        else:
+            open_bus = self._open_bus
+        self.bus = open_bus(None, Counters())  # the evaluator's, first: it watches before any service publishes
+        for key, model, seen in ((keys.views(), ViewsMessage, self._on_views),
+                                 (keys.detections(), DetectionsMessage, self._on_detections),
+                                 (keys.pose(), PoseMessage, self._on_pose),
+                                 (keys.map_state(), MapState, self._on_map)):
+            self.bus.watch(key, model, seen)
+
+        def context(name: str, settings) -> ServiceContext:
+            counters = Counters()
+            ctx = ServiceContext(name=name, settings=settings, bus=open_bus(name, counters), counters=counters,
+                                 stop=asyncio.Event())
+            self._contexts.append(ctx)
+            return ctx
+
+        self.simulator_service = simulator_service.start(context("simulator", simulator_settings), simulator_settings)
+        self.detector = VariantDetector()
+        perception_service.start(context("perception", PerceptionSettings.load()), self.detector)
+        self.ranker = EvaluationRanker(self, Ranker.from_settings(ranker_settings))
+        # The app ranks inline (no job queue); the ranker it is given keeps its own cache settings.
+        app = create_app(ranker_settings.model_copy(update={"redis_url": None}), ranker=self.ranker)
+        await self._exit.enter_async_context(app.router.lifespan_context(app))
+        self.mapper = await mapper_service.main(context("mapper", mapper_settings),
+                                                ranker_transport=httpx.ASGITransport(app=app))
+        await navigator_service.main(context("navigator", navigator_settings))
+
+    async def aclose(self) -> None:
+        """Stop the services (in reverse order) and close the buses."""
+        if not self._started:
+            return
+        for ctx in reversed(self._contexts):
+            ctx.stop.set()
+            await ctx._close()
+            ctx.bus.close()
+        await self._exit.aclose()
+        await self.ranker.close()
+        self.bus.close()
+        self._contexts.clear()
+        self._started = False
+
+    @property
+    def simulator(self):
+        """The current robot's Simulator (its ground truth, its house), read between its commands."""
+        return self.simulator_service.robots[self.robot_id].simulator
+
+    def core_of(self, robot_id: str | None):
+        """The mapper's current MapperCore of a robot (None before its first episode)."""
+        mapper = self.mapper.robots.get(robot_id) if self._started else None
+        return mapper.core if mapper is not None else None
+
+    @property
+    def core(self):
+        return self.core_of(self.robot_id)
+
+    # -- what the evaluation watches -------------------------------------------------------------
+    def _current(self, message) -> bool:
+        return (message.robot_id, message.episode_id) == (self.robot_id, self._episode_id)
+
+    def _on_views(self, received: Received[ViewsMessage]) -> None:
+        views = received.message
+        if self.tap is not None:
+            self.tap(received.key, views)
+        if self._current(views):
+            self.views = views
+            self.viewpoint_positions.append((views.pose.x, views.pose.z))
+
+    def _on_detections(self, received: Received[DetectionsMessage]) -> None:
+        if self.tap is not None:
+            self.tap(received.key, received.message)
+        if self._current(received.message):
+            self.detections = received.message
+
+    def _on_query(self, key: str, payload: bytes) -> None:
+        """The navigator's move commands, for the recording (the planned path)."""
+        if key.endswith("/sim/move"):
+            try:
+                self.tap(key, wire.decode(MoveCommand, payload))
+            except ContractError:
+                pass  # the simulator answers it with an error, and counts it
+
+    def _on_pose(self, received: Received[PoseMessage]) -> None:
+        pose = received.message
+        if self.tap is not None:
+            self.tap(received.key, pose)
+        if not self._current(pose):
+            return
+        self._path_m = pose.path_length_m
+        if self.near is not None:
+            self.near.moved(self._target_distance(pose.pose.x, pose.pose.z))
+
+    def _on_map(self, received: Received[MapState]) -> None:
+        state = received.message
+        if self.tap is not None:
+            self.tap(received.key, state)
+        views = self.views
+        if not self._current(state) or views is None or views.viewpoint != state.viewpoint:
+            return
+        detections = self.detections
+        if detections is not None and detections.viewpoint != views.viewpoint:
+            detections = None
+        self._measure_near(views, detections, state)
+
     # -- the "stood within success distance" measure (near_target.py) ------------------------
     def _target_distance(self, x: float, z: float) -> float:
         return self.simulator.ground_truth.footprint_distance(x, z, self._target_type)
@@ -215,7 +413,7 @@ class InProcessRobot:
         near, target_type = self.near, self._target_type
         if near is None or target_type is None:
             return
-        min_pixels = getattr(getattr(self.detector, "noise", None), "min_pixel_area", MIN_PIXELS)
+        min_pixels = getattr(getattr(self.detector.current, "noise", None), "min_pixel_area", MIN_PIXELS)
         truth = self.simulator.ground_truth
         near.viewpoint(views.viewpoint, self._target_distance(views.pose.x, views.pose.z), self._path_m,
                        lambda: explain(views, detections, state.objects, truth.instances_of(target_type),
@@ -223,104 +421,81 @@ class InProcessRobot:
                                        self.navigator_config.target_min_detections))
 
     def episode_notes(self) -> dict:
-        """What the episode just run showed beyond its results (ground truth): the near_target
-        measures' fields (none when not measured)."""
         return self.near.measures(self._path_m) if self.near is not None else {}
 
-    # -- SimulatorPort --------------------------------------------------------------------------
-    async def capture(self, command: CaptureCommand) -> CaptureResult:
-        result, views = self.simulator.capture(command)
-        self._views = views
-        if views is not None:
-            self.viewpoint_positions.append((views.pose.x, views.pose.z))
-        if self.tap is not None and views is not None:
-            self.tap(keys.views(self.robot_id), views)
-        return result
-
-    async def move(self, command: MoveCommand) -> MoveResult:
-        if self.tap is not None:
-            self.tap(keys.sim("move", self.robot_id), command)
-        result, pose = self.simulator.move(command)
-        if result.error is None and result.pose is not None:
-            self._path_m = result.path_length_m
-            if self.near is not None:
-                self.near.moved(self._target_distance(result.pose.x, result.pose.z))
-        if self.tap is not None and pose is not None:
-            self.tap(keys.pose(self.robot_id), pose)
-        if pose is not None and self.core is not None and pose.episode_id == self.core.episode_id:
-            self.core.on_pose(pose)
-        return result
-
-    # -- MapperPort -----------------------------------------------------------------------------
-    async def map_after(self, episode_id: str, viewpoint: int) -> MapState:
-        from lgr_mapper.core import process_viewpoint
-
-        views = self._views
-        if views is None or (views.episode_id, views.viewpoint) != (episode_id, viewpoint):
-            raise ContractError(f"no views captured for viewpoint {viewpoint} of {episode_id}")
-        if self.core is None or self.core.episode_id != episode_id:
-            raise EpisodeError(f"no map for episode {episode_id!r}: the target feedback starts it")
-        detections = self.detector.detect(views)
-        state = await process_viewpoint(self.core, views, detections, self.rank)
-        self._measure_near(views, detections, state)
-        if self.mrid is not None:
-            await self.mrid.observe_viewpoint(self.core, views, detections, self.memory_time_s + views.time_s)
-        if self.tap is not None:
-            if detections is not None:
-                self.tap(keys.detections(self.robot_id), detections)
-            self.tap(keys.map_state(self.robot_id), state)
-        return state
-
-    async def feedback(self, feedback: FrontierFeedback) -> MapState:
-        from lgr_mapper.core import MapperCore
-
-        if self.core is None or self.core.episode_id != feedback.episode_id:
-            if feedback.target is None:
-                raise EpisodeError(f"feedback for episode {feedback.episode_id!r} before its target")
-            self.core = MapperCore(self.mapper_config, self.robot_id, feedback.episode_id, target=feedback.target)
-            self.core.on_pose(self.simulator.pose_message())
-        state = self.core.feedback(feedback)
-        if self.mrid is not None and feedback.site is not None and self.core.viewpoints == 0:
-            await self.mrid.seed(self.core)  # the site's map (memory on), as the mapper service does
-            state = self.core.state()
-        return state
-
-    # -- MemoryPort (MRID) ------------------------------------------------------------------------
-    async def recall(self, query: RecallQuery) -> RecallResult:
-        return await self.mrid.recall(query)
-
-    async def absent(self, report: AbsenceReport) -> RecallResult:
-        return await self.mrid.absent(report)
-
-    # -- Backend --------------------------------------------------------------------------------
-    async def episodes(self, query: EpisodesQuery) -> EpisodesResult:
-        return self.simulator.episodes(query)
-
-    async def reset(self, command: ResetCommand) -> ResetResult:
-        self.core, self._views = None, None
-        self.viewpoint_positions = []
-        self._path_m = 0.0
-        result = self.simulator.reset(command)
+    async def begin(self, robot_id: str, command: ResetCommand) -> None:
+        """A robot's episode starts (before its reset: its pose is published before the answer)."""
         from lgr_simulator.groundtruth import resolve_type
 
+        await self.start()
+        self.robot_id, self._episode_id = robot_id, command.episode_id
+        self.detector.choose(self.variant.noise)
+        self.views, self.detections, self.viewpoint_positions, self._path_m = None, None, [], 0.0
         self._target_type = resolve_type(command.target) if command.target else None
-        self.near = NearTracker(self.simulator.config.success_distance_m) \
-            if result.error is None and self._target_type is not None else None
+        self.near = NearTracker(self.success_distance_m) if self._target_type is not None else None
+
+
+class StackRobot:
+    """One robot's Backend on an InProcessStack: the evaluator's `ServicesRobot` on the stack's
+    bus (what `--mode services` drives), plus what only the evaluation knows."""
+
+    def __init__(self, stack: InProcessStack, robot_id: str) -> None:
+        self.stack, self.robot_id = stack, robot_id
+        self.last_memory_tries: int | None = None
+        """The last episode's `NavigateResult.memory_tries` (for sequence records)."""
+
+    @property
+    def _robot(self) -> ServicesRobot:
+        return ServicesRobot(self.stack.bus, self.robot_id)
+
+    @property
+    def renderer_choice(self) -> str | None:
+        return self.stack.renderer_choice
+
+    @property
+    def viewpoint_positions(self) -> list[tuple[float, float]]:
+        return self.stack.viewpoint_positions if self.stack.robot_id == self.robot_id else []
+
+    @property
+    def core(self):
+        return self.stack.core_of(self.robot_id)
+
+    def select(self, task: EpisodeTask) -> None:
+        """The next episode's variant (called before its reset): its ranker and its noise."""
+        self.stack.task, self.stack.variant = task, parse_variant(task.policy)
+
+    def episode_notes(self) -> dict:
+        """What the episode just run showed beyond its results (ground truth): the near_target
+        measures' fields (none when not measured)."""
+        return self.stack.episode_notes() if self.stack.robot_id == self.robot_id else {}
+
+    async def episodes(self, query: EpisodesQuery) -> EpisodesResult:
+        await self.stack.start()
+        return await self._robot.episodes(query)
+
+    async def reset(self, command: ResetCommand) -> ResetResult:
+        await self.stack.begin(self.robot_id, command)
+        core = self.core
+        if core is not None and core.episode_id == command.episode_id:
+            # The services know an episode by its id: the mapper would go on with the map it holds
+            # and the navigator take that map for this run's. A second run needs an id of its own.
+            raise ValueError(f"episode {command.episode_id!r} already ran on robot {self.robot_id}: "
+                             "each run of an episode needs an id of its own (EpisodeTask.run)")
+        result = await self._robot.reset(command)
+        if result.error is not None:
+            self.stack.near = None
         return result
 
     async def navigate(self, command: NavigateCommand) -> NavigateResult:
-        from lgr_navigator.episode import run_episode
-
-        result = await run_episode(command, self, self, self.navigator_config,
-                                   memory=self if self.mrid is not None else None)
+        result = await self._robot.navigate(command)
         self.last_memory_tries = result.memory_tries
         return result
 
     async def judge(self, query: JudgeQuery) -> JudgeResult:
-        return self.simulator.judge(query)
+        return await self._robot.judge(query)
 
     async def final_map(self, episode_id: str) -> MapState | None:
-        return self.core.state() if self.core is not None and self.core.episode_id == episode_id else None
+        return await self._robot.final_map(episode_id)
 
-    def close(self) -> None:
-        self.simulator.close()
+    async def aclose(self) -> None:
+        await self.stack.aclose()

@@ -24,7 +24,7 @@ record's fields are None in `--mode services`. Per episode:
 - `driven_after_near_m`: the path driven from that viewpoint to the end of the episode.
 
 "Stood by the target unseen" is `left_near` true. `NearTracker` follows one episode; the rest
-are plain functions of the views, detections and map the in-process robot holds.
+are plain functions of the views, detections and map the in-process stack watches.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ SIGHTS = ("out_of_frame", "occluded", "in_sight")
 FIELDS = {"near_viewpoint": int | None, "near_cause": str | None, "near_sight": str | None,
           "left_near": bool | None, "driven_after_near_m": float | None}
 """The EpisodeRecord fields this module fills, registered as measures that read the in-process
-robot's notes (`InProcessRobot.episode_notes`; None where a backend has none: services mode)."""
+stack's notes (`inprocess.StackRobot.episode_notes`; None where a backend has none: services mode)."""
 
 
 def _from_notes(name: str) -> Callable[[EpisodeOutcome], object]:

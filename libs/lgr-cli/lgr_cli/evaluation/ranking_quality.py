@@ -106,48 +106,33 @@ def _view_facts(view, detections, config, core, sector_deg: float, near_m: float
             "max_range": scan.max_range, "frontiers": frontiers}
 
 
-def make_recording_robot(out, near_m: float = 4.0, near_k: int = 8):
-    """An `InProcessRobot` that logs every view request (module docstring) to `out` (a text file)."""
+def make_recording_robot(out, near_m: float = 4.0, near_k: int = 8, robot_id: str = "rq0"):
+    """A robot of an `InProcessStack` whose every view request (module docstring) is logged to
+    `out` (a text file) as the ranker app answers it."""
     from lgr_simulator import planar
 
-    from lgr_cli.evaluation.inprocess import InProcessRobot
+    from lgr_cli.evaluation.inprocess import InProcessStack
 
-    class RecordingRobot(InProcessRobot):
-        def __init__(self, *args, **kwargs) -> None:
-            super().__init__(*args, **kwargs)
-            self.last_detections = None
+    class RequestLog:
+        def __init__(self) -> None:
+            self.stack = InProcessStack(on_rank=self.seen)
 
-        async def map_after(self, episode_id: str, viewpoint: int):
-            detector = self.detector
-            real = detector.detect
-
-            def keep(views):
-                self.last_detections = real(views)
-                return self.last_detections
-
-            detector.detect = keep
-            try:
-                return await super().map_after(episode_id, viewpoint)
-            finally:
-                del detector.detect
-
-        async def rank(self, request):
-            response = await super().rank(request)
+        def seen(self, request, response) -> None:
             if request.candidates and request.candidates[0].id.startswith(bounds.VIEW_PREFIX):
                 try:
                     out.write(json.dumps(self.record(request, response)) + "\n")
                     out.flush()
                 except Exception:  # a log line must never stop the episode
                     log.exception("could not log a ranking request")
-            return response
 
         def record(self, request, response) -> dict:
-            task, views = self._task, self._views
+            stack = self.stack
+            task, views = stack.task, stack.views
             xz = (views.pose.x, views.pose.z)
-            order = self._oracle_order(request, task, xz)
-            truth = self.simulator.ground_truth
-            rooms = [(r.room_type, r.polygon) for r in self.simulator.house.rooms]
-            sector = self.mapper_config.sector_deg
+            order = stack.ranker.oracle_order(request, task, xz)
+            truth = stack.simulator.ground_truth
+            rooms = [(r.room_type, r.polygon) for r in stack.simulator.house.rooms]
+            sector = stack.mapper_config.sector_deg
             by_index = {v.index: v for v in views.views}
             field, frame = truth.distance_field(task.spec.target_type), truth.frame
 
@@ -163,10 +148,10 @@ def make_recording_robot(out, near_m: float = 4.0, near_k: int = 8):
             records = []
             for candidate in request.candidates:
                 view = by_index[int(candidate.id[len(bounds.VIEW_PREFIX):])]
-                facts = _view_facts(view, self.last_detections, self.mapper_config, self.core, sector, near_m, near_k)
+                facts = _view_facts(view, stack.detections, stack.mapper_config, stack.core, sector, near_m, near_k)
                 from lgr_mapper.occupancy import scan_view
 
-                scan = scan_view(view, self.mapper_config)
+                scan = scan_view(view, stack.mapper_config)
                 facts["true_room"] = bounds.view_room(scan.obstacles, (float(scan.origin[0]), float(scan.origin[2])),
                                                       rooms, planar.points_in_polygon)
                 facts["objects"] = list(candidate.objects)
@@ -179,7 +164,8 @@ def make_recording_robot(out, near_m: float = 4.0, near_k: int = 8):
                 facts["frontier_truth"] = _finite(min((to_target(*f["xz"]) for f in facts["frontiers"]),
                                                       default=math.inf))
                 records.append(facts)
-            target_rooms = sorted({bounds.ROOM_CATEGORY.get(r.room_type, r.room_type) for r in self.simulator.house.rooms
+            house_rooms = stack.simulator.house.rooms
+            target_rooms = sorted({bounds.ROOM_CATEGORY.get(r.room_type, r.room_type) for r in house_rooms
                                    for i in truth.instances_of(task.spec.target_type)
                                    if planar.points_in_polygon(np.array([i.position[0]]), np.array([i.position[2]]),
                                                                r.polygon)[0]})
@@ -189,7 +175,7 @@ def make_recording_robot(out, near_m: float = 4.0, near_k: int = 8):
                 "viewpoint": views.viewpoint, "xz": [round(xz[0], 3), round(xz[1], 3)], "target": request.target,
                 "room_categories": list(request.room_categories), "views": records,
                 "objects": [{"label": o.label, "xz": [round(o.position[0], 3), round(o.position[2], 3)],
-                             "count": o.count} for o in self.core.objects.instances()],
+                             "count": o.count} for o in stack.core.objects.instances()],
                 "ranking": list(response.ranking), "ranked_by": response.backend,
                 "oracle": [request.candidates[i].id for i in order],
                 "oracle_distance": self._oracle_distances(request, task, xz),
@@ -198,11 +184,11 @@ def make_recording_robot(out, near_m: float = 4.0, near_k: int = 8):
             }
 
         def _oracle_distances(self, request, task, xz) -> dict[str, float | None]:
-            targets, _ = self._oracle_truth(task)
-            distances = bounds.view_distances(request, xz, targets, self.mapper_config.sector_deg)
+            targets, _ = self.stack.ranker.oracle_truth(task)
+            distances = bounds.view_distances(request, xz, targets, self.stack.mapper_config.sector_deg)
             return {k: None if v is None else round(v, 3) for k, v in distances.items()}
 
-    return RecordingRobot
+    return RequestLog().stack.robot(robot_id)
 
 
 async def record(houses: list[Path], episodes: int, seed: int, policy: str, out_path: Path,
@@ -218,14 +204,14 @@ async def record(houses: list[Path], episodes: int, seed: int, policy: str, out_
              for ref, specs in sampled.values() if index < len(specs) for spec in [specs[index]]]
     out_path.parent.mkdir(parents=True, exist_ok=True)
     with out_path.open("w") as out:
-        robot = make_recording_robot(out)("rq0")
+        robot = make_recording_robot(out)
         try:
             for number, task in enumerate(tasks, 1):
                 result = await _guarded(robot, task)
                 print(f"[{number}/{len(tasks)}] {task.spec.house_id} {task.spec.episode_id}: spl {result.spl:.3f} "
                       f"{result.stop_reason}", file=sys.stderr, flush=True)
         finally:
-            robot.close()
+            await robot.aclose()
     return sum(1 for _ in out_path.open())
 
 

@@ -3,7 +3,7 @@ for runs of thousands of houses on a cluster (`pip install 'lgr-cli[ray]'`; impo
 
 - **A batch of episodes of one house per task** (`--ray-batch N`; auto: one episode per task in
   a small run, whole houses when there are many, so a worker loads a house once for all its
-  episodes), running the same in-process stack as `--executor local` (`InProcessRobot` and
+  episodes), running the same in-process stack as `--executor local` (`InProcessStack` and
   `run_task`, one robot per Ray worker process, kept for the next task), so the metrics are
   those of a local run for the same seed: every seed comes from the episode, never from the
   worker, the node, the batch or the order.
@@ -182,11 +182,11 @@ def _prepare(house_id: str, file: str, box: list, count: int, seed: int, check: 
 def _episodes(batch: list[EpisodeTask], box: list) -> list[tuple[EpisodeRecord, bytes | None]]:
     """Episodes of one house, one after the other on this worker's robot: per episode the record
     and the picture's PNG bytes (if drawn)."""
-    from lgr_cli.evaluation.inprocess import InProcessRobot
+    from lgr_cli.evaluation.inprocess import InProcessStack
 
     _Worker.start()
     if _Worker.robot is None:
-        _Worker.robot = InProcessRobot(f"ray{os.getpid()}")
+        _Worker.robot = InProcessStack().robot(f"ray{os.getpid()}")
     house = _Worker.house(box)
     return [_episode(dataclasses.replace(task, house=HouseRef(house_id=task.house.house_id, house=house)))
             for task in batch]

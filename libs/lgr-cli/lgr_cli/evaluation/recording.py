@@ -4,7 +4,7 @@
 The evaluator tells them what it asks and what it is answered (reset, navigate, judge, on their
 query keys: a bus recording never sees those) and Rerun the ground-truth footprints of the
 target, which only it knows; the rest comes from where the services would publish it: the
-in-process robot's tap (`--mode inprocess`, which adds its move commands) or a bus tap on the
+in-process stack's watch of its loopback bus (`--mode inprocess`) or a bus tap on the
 evaluator's own session (`--mode services`).
 """
 
@@ -44,7 +44,7 @@ class EvalRecording:
         """Time spent recording, in the evaluation's own thread (what recording costs it)."""
 
     def tap(self, key: str, message: Message) -> None:
-        """What a robot publishes (the in-process robot calls this where a service would publish)."""
+        """What a robot's services publish (the in-process stack calls this for what it watches)."""
         started = time.perf_counter()
         try:
             if self.view is not None:

@@ -1,8 +1,9 @@
 """One evaluation episode, whatever runs it: reset the simulator, let the navigator drive, judge
 with the simulator's ground truth, measure.
 
-A `Backend` is what differs between `--mode inprocess` (the five cores in this process) and
-`--mode services` (the running services over Zenoh): four calls for one robot id.
+A `Backend` is four calls for one robot id: `ServicesRobot` over the bus, which `--mode
+services` drives over Zenoh and `--mode inprocess` over the LoopbackBus of the services it runs
+in this process (`inprocess.StackRobot`, which adds what only the evaluation knows).
 """
 
 from __future__ import annotations
@@ -55,11 +56,15 @@ class EpisodeTask:
     """Where to draw the final map (a PNG path), for a sample of episodes."""
     site: str | None = None
     """The MRID site the episode runs in (`--sequence` with `--memory on`); None: no memory."""
+    run: str = ""
+    """Tells apart two runs of one episode by one policy (a sequence's query with memory off
+    after its run with memory on): part of the episode id, not of the record."""
 
     @property
     def episode_id(self) -> str:
-        # One id per (episode, policy): a new id is what starts a new map in the mapper.
-        return f"{self.spec.episode_id}-{self.policy}"
+        # One id per (episode, policy, run): a new id is what starts a new map in the mapper (and
+        # what the navigator waits for a map of).
+        return f"{self.spec.episode_id}-{self.policy}{self.run}"
 
 
 def _to_json(self: Any) -> dict:

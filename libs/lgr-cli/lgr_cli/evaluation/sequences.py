@@ -96,20 +96,25 @@ def plan_sequence(house: Path, sequence: int, count: int, seed: int, move_prob: 
 
 async def run_sequence(queries: list[Query], robots: list, policy: str, memory: bool, seed: int,
                        max_viewpoints: int, max_distance_m: float) -> list[EpisodeRecord]:
-    """One sequence with one memory setting; `robots` are `InProcessRobot`s taking turns."""
+    """One sequence with one memory setting; `robots` (`StackRobot`s of one InProcessStack)
+    take turns. With memory on, the stack's mapper starts the sequence from a fresh MRID memory
+    whose clock is the query's hour plus the simulated time of the viewpoint."""
     from lgr_common.store import MemoryStore
     from lgr_mapper.mrid import Mrid
     from lgr_mapper.settings import MapperSettings
 
-    mrid = Mrid(MemoryStore(), MapperSettings.load().mrid_config()) if memory else None
+    stack = robots[0].stack
+    await stack.start()
+    if memory:
+        stack.mapper.mrid = Mrid(MemoryStore(), MapperSettings.load().mrid_config())
     records = []
     for query in queries:
         robot = robots[(query.index - 1) % len(robots)]
-        robot.mrid = mrid
-        robot.memory_time_s = (query.index - 1) * HOUR_S
+        hour = (query.index - 1) * HOUR_S
+        stack.mapper.clock = lambda views, hour=hour: hour + views.time_s
         robot.last_memory_tries = None
         task = EpisodeTask(query.spec, query.layout, policy, seed, max_viewpoints, max_distance_m,
-                           site=query.site if memory else None)
+                           site=query.site if memory else None, run="" if memory else "~memory-off")
         try:
             record = await run_task(robot, task)
         except Exception as exc:  # a bug in one query is recorded as its error; the run goes on
@@ -214,11 +219,16 @@ async def run(args: argparse.Namespace, command: str) -> dict:
     """The whole `--sequence` run; writes DIR/results.json and DIR/summary.md, returns the results."""
     import time
 
-    from lgr_cli.evaluation.inprocess import InProcessRobot
+    from lgr_simulator.settings import SimulatorSettings
+    from lgr_simulator.simulator import Simulator
+
+    from lgr_cli.evaluation.inprocess import InProcessStack
 
     started = time.perf_counter()
     modes = [MEMORY_MODES[m] for m in args.memory_modes]
-    robots = [InProcessRobot(f"eval{i}") for i in range(args.robots)]
+    stack = InProcessStack()
+    robots = [stack.robot(f"eval{i}") for i in range(args.robots)]
+    sampler = Simulator("sampler", SimulatorSettings.load().config())
     journal = args.out / "episodes.jsonl"
     args.out.mkdir(parents=True, exist_ok=True)
     done_before = resumed_sequences(journal, args.sequence) if getattr(args, "resume", False) else {}
@@ -228,7 +238,7 @@ async def run(args: argparse.Namespace, command: str) -> dict:
     records: list[EpisodeRecord] = []
     try:
         def sample(query: EpisodesQuery) -> list[EpisodeSpec]:
-            result = robots[0].simulator.episodes(query)
+            result = sampler.episodes(query)
             result.raise_for_error()
             return result.episodes
 
@@ -250,8 +260,8 @@ async def run(args: argparse.Namespace, command: str) -> dict:
                         log.warning("%s sequence %d %s memory %s: SPL %s", house.stem, sequence, policy,
                                     "on" if memory else "off", " ".join(f"{r.spl:.2f}" for r in done))
     finally:
-        for robot in robots:
-            robot.close()
+        sampler.close()
+        await stack.aclose()
     meta = {"command": command, "mode": "inprocess", "seed": args.seed, "houses": [str(h) for h in args.house],
             "policies": args.policy_list, "sequences_per_house": args.episodes, "sequence_length": args.sequence,
             "memory": args.memory_modes, "move_prob": args.move_prob, "robots": args.robots,

@@ -65,17 +65,17 @@ def _worker_main(conn: Connection, robot_id: str, crash_path: str) -> None:
         faulthandler.enable(crash, all_threads=True)
         from lgr_common.logs import setup_logging
 
-        from lgr_cli.evaluation.inprocess import InProcessRobot
+        from lgr_cli.evaluation.inprocess import InProcessStack, StackRobot
 
         setup_logging("eval", "WARNING")
-        robot: InProcessRobot | None = None
+        robot: StackRobot | None = None
         loop = asyncio.new_event_loop()
         while (message := conn.recv()) is not None:
             task, renderer = message
             if robot is None or robot.renderer_choice != renderer:
                 if robot is not None:
-                    robot.close()
-                robot = InProcessRobot(robot_id, renderer=renderer)
+                    loop.run_until_complete(robot.aclose())
+                robot = InProcessStack(renderer=renderer).robot(robot_id)
             try:
                 record = loop.run_until_complete(run_task(robot, task))
             except Exception as exc:  # a bug in one episode is that episode's error, not the worker's end
@@ -83,7 +83,7 @@ def _worker_main(conn: Connection, robot_id: str, crash_path: str) -> None:
                 record = EpisodeRecord.failed(task, f"{type(exc).__name__}: {exc}")
             conn.send(record)
         if robot is not None:
-            robot.close()
+            loop.run_until_complete(robot.aclose())
 
 
 class _Worker:
