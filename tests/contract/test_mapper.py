@@ -1,5 +1,6 @@
-"""Contract of the mapper service (a real `lgr_mapper` process): what it publishes validates
-against the lgr_common models, and it accepts and survives what it subscribes to."""
+"""Contract of the mapper service (a real `lgr_mapper` process, and its `main` in this process on
+Zenoh peers and on the LoopbackBus): what it publishes validates against the lgr_common models,
+and it accepts and survives what it subscribes to."""
 
 from __future__ import annotations
 
@@ -98,3 +99,62 @@ async def test_the_mapper_publishes_valid_maps_and_survives_bad_input(mesh):
             if process.poll() is None:
                 process.kill()
     assert process.returncode == 0
+
+
+async def test_the_service_main_on_either_bus_maps_and_survives_bad_input(mesh, buses):
+    """The same `main` the process runs, in this process on Zenoh peers and on the LoopbackBus (no
+    socket): valid views and detections become a valid map, garbage and a message on another
+    robot's key are dropped and counted, a bump reaches the map, a ranker that is down degrades."""
+    from lgr_common.metrics import Counters
+    from lgr_common.service import ServiceContext
+    from lgr_mapper.service import main as service_main
+    from lgr_mapper.settings import MapperSettings
+
+    settings = mesh.settings("mapper", MapperSettings, members=("test",), redis_url=None,
+                             ranker_url=f"http://127.0.0.1:{_closed_port()}", mapper_detections_timeout_s=0.5)
+    counters = Counters()
+    bus = buses.open(settings, service="mapper", counters=counters)
+    ctx = ServiceContext(name="mapper", settings=settings, bus=bus, counters=counters, stop=asyncio.Event())
+    await service_main(ctx)
+    client = buses.open(mesh.settings("test"))
+    try:
+        maps = client.subscribe(keys.map_state("robot0"), MapState, latest=False)
+        for _ in range(100):  # Zenoh peers need a moment to connect; the loopback answers the first
+            try:
+                await client.query(keys.mapper("feedback", "robot0"),
+                                   FrontierFeedback(episode_id="e1", target="toilet"), MapState, timeout_s=0.5)
+                break
+            except QueryTimeout:
+                await asyncio.sleep(0.1)
+        for key in (keys.views("robot0"), keys.pose("robot0"), keys.detections("robot0")):
+            client.publish_bytes(key, b"garbage")
+            client.publish_bytes(key, b"LGR\x01\xff\xff\xff\xff")
+        views = views_message(room(6.0, 4.0, door=(2.5, 3.5)), 3.0, 2.0)
+        client.publish(keys.views("robot1"), views)  # a message of robot0 on robot1's key: dropped
+        with pytest.raises(RemoteError):
+            await client.query(keys.mapper("snapshot", "robot0"), PoseMessage(robot_id="robot0", episode_id="e1",
+                                                                               pose=RobotPose(x=0, z=0)), MapState)
+        client.publish(keys.views("robot0"), views)
+        client.publish(keys.detections("robot0"), detections_message(views, {0: [("sink", (3.0, 0.8, 3.5))]}))
+        state = (await asyncio.wait_for(maps.get(), 20)).message
+        assert state.viewpoint == 0 and state.frontiers and state.ranker_failures == state.ranker_calls > 0
+        assert [o.label for o in state.objects] == ["sink"]
+        bump = PoseMessage(robot_id="robot0", episode_id="e1", pose=RobotPose(x=3.0, z=2.5), bumped=True,
+                           contact_xz=(3.0, 2.8))
+        client.publish(keys.pose("robot0"), bump)
+        for _ in range(50):
+            snapshot = await client.query(keys.mapper("snapshot", "robot0"), SnapshotQuery(), MapState)
+            frame = GridFrame.from_info(snapshot.grid_info)
+            if snapshot.grid.to_numpy()[frame.to_cell(3.0, 2.8)] == CellState.OCCUPIED:
+                break
+            await asyncio.sleep(0.1)
+        else:
+            raise AssertionError("the bumper contact never reached the map")
+        assert sum(counters.get("bus_invalid", key_expr=k) for k in (keys.views(), keys.pose(), keys.detections())) == 6
+        assert counters.get("input_rejected", kind="robot_mismatch") == 1
+        assert counters.get("bumps") == 1 and counters.get("ranker_failures") >= 1
+        assert ctx.status == "degraded" and "ranker" in ctx.detail
+    finally:
+        client.close()
+        await ctx._close()
+        bus.close()

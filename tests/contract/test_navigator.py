@@ -1,4 +1,5 @@
-"""The navigator service over real Zenoh: it answers `lgr/{r}/navigator/run` for any robot id
+"""The navigator service over real Zenoh (a process; and its `main` in this process on Zenoh peers
+and on the LoopbackBus): it answers `lgr/{r}/navigator/run` for any robot id
 with a valid NavigateResult, driving fake simulator and mapper queryables (a tiny grid world in
 this process); it drops (and counts) garbage on the map key it subscribes to, refuses an invalid
 command and a second run for a busy robot, and keeps serving."""
@@ -151,3 +152,46 @@ async def test_invalid_and_concurrent_runs_are_refused_and_the_service_keeps_ser
                               NavigateResult, timeout_s=10)
     assert unknown.stop_reason == "error" and "teleport" in unknown.error.message
     assert service.poll() is None
+
+
+async def test_the_service_main_on_either_bus_drives_counts_garbage_and_refuses(mesh, buses) -> None:
+    """The same `main` the process runs, in this process on Zenoh peers and on the LoopbackBus (no
+    socket), driving the fake robots: a run reaches the target, a garbage map is dropped and
+    counted, an invalid command and a second run of a busy robot are refused."""
+    from lgr_common.metrics import Counters
+    from lgr_common.service import ServiceContext
+    from lgr_navigator.service import main as service_main
+    from lgr_navigator.settings import NavigatorSettings
+
+    settings = mesh.settings("navigator", NavigatorSettings, members=("test",), navigator_snapshot_poll_s=1.0)
+    counters = Counters()
+    bus = buses.open(settings, service="navigator", counters=counters)
+    client = buses.open(mesh.settings("test"))
+    robots = FakeRobots(client, move_delay_s=1.0)
+    ctx = ServiceContext(name="navigator", settings=settings, bus=bus, counters=counters, stop=asyncio.Event())
+    await service_main(ctx)
+    try:
+        for _ in range(100):  # Zenoh peers need a moment to connect; the loopback answers the first
+            try:
+                with pytest.raises(RemoteError) as invalid:
+                    await client.query(keys.navigator("run", "alpha"), SnapshotQuery(), NavigateResult, timeout_s=1)
+                break
+            except QueryTimeout:
+                await asyncio.sleep(0.1)
+        assert invalid.value.remote.code == "invalid_message"
+        client.publish_bytes(keys.map_state("alpha"), b"LGR\x01 not a map")
+        command = NavigateCommand(episode_id="ep-1", target="toilet", policy="lgr-fused")
+        run = client.query(keys.navigator("run", "alpha"), command, NavigateResult, timeout_s=60)
+        first = asyncio.ensure_future(run)
+        await asyncio.sleep(0.5)
+        with pytest.raises(RemoteError, match="already driving"):
+            await client.query(keys.navigator("run", "alpha"), command, NavigateResult, timeout_s=10)
+        result = await first
+        assert result.ok and result.stop_reason == "target_reached" and result.target_seen
+        assert result.path_length_m == pytest.approx(robots.sims["alpha"].driven_m)
+        assert counters.get("bus_invalid", key_expr=keys.map_state()) == 1
+        assert counters.get("episodes", policy="lgr-fused", stop="target_reached") == 1
+    finally:
+        await ctx._close()
+        bus.close()
+        client.close()
