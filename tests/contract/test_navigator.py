@@ -16,7 +16,7 @@ import pytest
 
 from lgr_common import keys
 from lgr_common.bus import Bus
-from lgr_common.errors import RemoteError
+from lgr_common.errors import QueryTimeout, RemoteError
 from lgr_common.messages import (
     CaptureCommand,
     FrontierFeedback,
