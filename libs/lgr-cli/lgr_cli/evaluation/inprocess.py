@@ -6,11 +6,12 @@
         '----------- capture / move --------    ranker app (`create_app`)
 
 `InProcessStack` starts the services' own entry points in the running event loop, each on a
-`LoopbackBus` of one in-memory `Loopback` network: the simulator's and the navigator's `main`,
-perception's serve core (`start`, given the evaluation's detector), the mapper's `main` with an
-`httpx.ASGITransport` to the ranker's `create_app` (the mapper's own HTTP client, no socket). The
-evaluator drives them exactly as `--mode services` drives the running services: through a
-`ServicesRobot` on a bus of its own. The two modes differ only in the transport under the bus,
+`LoopbackBus` of one in-memory `Loopback` network: the navigator's `main`, the simulator's `start`
+(its `main`'s body, which returns the service), perception's serve core (`start`, given the
+evaluation's detector), the mapper's `main` with an `httpx.ASGITransport` to the ranker's
+`create_app` (the mapper's own HTTP client, no socket). The evaluator drives them exactly as
+`--mode services` drives the running services: through a `ServicesRobot` on a bus of its own
+(`StackRobot`, one per robot id). The two modes differ only in the transport under the bus,
 so they give the same episodes by construction (`tests/cli/test_eval_inprocess.py`). Every
 service reads the same `LGR_*` settings classes it reads as a process.
 
