@@ -1,5 +1,6 @@
 """Evaluation-only rankers that bound what the ranking is worth (issue 13): they plug in where the
-ranker does (`process_viewpoint`'s `rank`), so `lgr` and `lgr-fused` run unchanged on top of them.
+ranker does (the ranker app the in-process mapper calls serves `inprocess.EvaluationRanker`), so
+`lgr` and `lgr-fused` run unchanged on top of them.
 
 - `oracle`: ranks by ground truth. A view candidate (`v{i}`, heading h) is worth the geodesic
   distance from the viewpoint to the nearest target instance whose bearing lies in the view's
@@ -15,7 +16,7 @@ ranker does (`process_viewpoint`'s `rank`), so `lgr` and `lgr-fused` run unchang
   room holding most of the view's depth hits) in place of its own classification.
 
 They read the simulator's ground truth, so they live here and nowhere a service can import them
-(`tests/cli/test_eval_bounds.py` checks that no service package imports `lgr_cli`).
+(`tests/cli/test_eval_protocol.py` checks that no service package names `lgr_cli`).
 """
 
 from __future__ import annotations
