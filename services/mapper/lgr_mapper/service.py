@@ -2,8 +2,8 @@
 over HTTP, snapshots in Redis.
 
 - Every robot gets its own worker that applies that robot's views, poses and feedback in
-  arrival order, so one robot waiting for its detections or its ranking never holds up another,
-  and the map sees exactly the sequence the in-process evaluation feeds the core.
+  arrival order, so one robot waiting for its detections or its ranking never holds up another
+  (the in-process evaluation runs this very service, on a LoopbackBus).
 - Views wait for the detections of the same (episode, viewpoint), which may arrive before or
   after them; after `mapper_detections_timeout_s` they are integrated without (counted).
 - A new episode id (on views, pose, or a feedback that carries the target) starts a new map.
@@ -14,7 +14,8 @@ over HTTP, snapshots in Redis.
   fed into that site's memory (after the map, so a slow memory never delays the map); the
   queryables `lgr/{r}/mapper/{recall,absent,qom}` and, with a port, the HTTP API answer from it.
   The target feedback of such an episode starts its grid from the site's map (`Mrid.seed`), and
-  every viewpoint merges the episode's map back into it, exactly as the in-process evaluation.
+  every viewpoint merges the episode's map back into it. `MapperService.clock` is MRID's time of a
+  viewpoint (the wall clock; an evaluation's sequence gives simulated time).
   The memory lives in Redis under `lgr:mrid:` with `LGR_REDIS_URL`, in this process without.
 """
 
