@@ -96,3 +96,24 @@ def test_loopback_and_zenoh_give_the_same_records(small, tmp_path) -> None:
     skip = {"wall_s", *NEAR_FIELDS}
     assert [{k: v for k, v in r.items() if k not in skip} for r in zenoh] == \
         [{k: v for k, v in r.items() if k not in skip} for r in loopback]
+
+
+def test_a_profile_becomes_the_services_settings() -> None:
+    """`--profile paper` reaches the mapper and the navigator as their own settings: the configs
+    they build are the default ones with the profile's fields replaced; a field no setting has
+    is an error naming it."""
+    import dataclasses
+
+    from lgr_mapper.settings import CORE as MAPPER, MapperSettings
+    from lgr_navigator.settings import CORE as NAVIGATOR, NavigatorSettings
+
+    from lgr_cli.evaluation.inprocess import profile_settings
+    from lgr_cli.evaluation.variants import PROFILES
+
+    paper = PROFILES["paper"]
+    assert MapperSettings.load(**profile_settings(MAPPER, paper["mapper"])).mapper_config() == \
+        dataclasses.replace(MapperSettings.load().mapper_config(), **paper["mapper"])
+    assert NavigatorSettings.load(**profile_settings(NAVIGATOR, paper["navigator"])).config() == \
+        dataclasses.replace(NavigatorSettings.load().config(), **paper["navigator"])
+    with pytest.raises(ValueError, match="teleport"):
+        profile_settings(MAPPER, {"teleport": True})
