@@ -43,6 +43,7 @@ from collections.abc import Callable
 
 from lgr_common import keys, wire
 from lgr_common.bus import Bus, Loopback, LoopbackBus, Received
+from lgr_common.errors import ContractError
 from lgr_common.messages import (
     DetectionsMessage,
     EpisodesQuery,
@@ -58,7 +59,6 @@ from lgr_common.messages import (
     ResetResult,
     ViewsMessage,
 )
-from lgr_common.errors import ContractError
 from lgr_common.messages.base import Message
 from lgr_common.messages.ranking import RankRequest, RankResponse
 from lgr_common.metrics import Counters
