@@ -22,8 +22,11 @@ going: the same code path for both transports (tests/common/test_bus.py runs eve
     bus.queryable(keys.mapper("snapshot"), SnapshotQuery, handler)   # async handler(req, key)
     result = await bus.query(keys.sim("reset", robot), command, ResetResult, timeout_s=30)
 
+    bus.watch(keys.pose(), PoseMessage, callback)                    # callback(Received) at delivery
+
     network = Loopback()                                             # in one process, no sockets
     mapper_bus, navigator_bus = LoopbackBus(network), LoopbackBus(network)
+    network.watch_queries(deliver)                                   # deliver(key, payload) per query
 """
 
 from __future__ import annotations
