@@ -20,6 +20,14 @@ def test_bad_arguments_are_refused(tmp_path, capsys) -> None:
         parse_args(["--house", str(tmp_path / "missing.json"), "--out", str(tmp_path)])
     with pytest.raises(SystemExit):
         parse_args(["--house", str(HOUSE), "--out", str(tmp_path), "--jobs", "0"])
+    for compare in ("lgr-fused", "lgr-fused:nearest", "random:random"):
+        with pytest.raises(SystemExit):
+            parse_args(["--house", str(HOUSE), "--out", str(tmp_path), "--policies", "random,lgr-fused",
+                        "--compare", compare])
+        assert "--compare" in capsys.readouterr().err
+    args = parse_args(["--house", str(HOUSE), "--out", str(tmp_path), "--policies", "random,lgr-fused,lgr-fused@frontier",
+                       "--compare", "lgr-fused:lgr-fused@frontier"])
+    assert args.compare_pairs == [("lgr-fused", "lgr-fused@frontier")]
 
 
 def spec(index: int) -> EpisodeSpec:

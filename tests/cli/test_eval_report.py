@@ -61,3 +61,23 @@ def test_results_json_and_summary_md_are_written(tmp_path) -> None:
     assert results["paired_vs_random"]["all"]["lgr-fused"]["n"] == 8
     assert table[1].startswith("| random | 0.125 [")
     assert "| lgr-fused | 0.500 [0.50, 0.50]" in markdown
+
+
+def test_compare_pairs_two_named_policies_per_house_and_overall(tmp_path) -> None:
+    # `--compare A:B`: the paired difference of A against B over the same episodes, beside (not
+    # instead of) the one against random.
+    records = RECORDS + [record(h, i, "lgr-fused@frontier", 0.5 - 0.1 * (h == "houseA"))
+                         for h in ("houseA", "houseB") for i in range(4)]
+    results = write_results(tmp_path, records, {"command": "lgr eval …", "seed": 0, "mode": "inprocess"},
+                            [("lgr-fused", "lgr-fused@frontier")])
+    compared = results["compared"]
+    name = "lgr-fused − lgr-fused@frontier"
+    assert compared["houseA"][name]["diff"] == pytest.approx(0.1) and compared["houseB"][name]["diff"] == 0.0
+    assert compared["all"][name]["diff"] == pytest.approx(0.05) and compared["all"][name]["n"] == 8
+    assert set(results["paired_vs_random"]["all"]) == {"lgr-fused", "lgr-fused@frontier"}
+    markdown = (tmp_path / "summary.md").read_text()
+    assert "## SPL, paired comparisons (`--compare`)" in markdown
+    assert f"| {name} | +0.100 [+0.100, +0.100] (+25%) | +0.000 [+0.000, +0.000] (+0%) | +0.050" in markdown
+    # Without --compare there is no such key nor section.
+    plain = write_results(tmp_path / "plain", records, {"command": "lgr eval …"})
+    assert "compared" not in plain and "paired comparisons" not in (tmp_path / "plain" / "summary.md").read_text()

@@ -94,6 +94,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--ray-batch", type=int, default=0, metavar="N",
                         help="--executor ray: episodes of one house per Ray task (default 0: auto, whole "
                              "houses when there are many)")
+    parser.add_argument("--compare", default="", metavar="A:B,...",
+                        help="also the paired SPL difference of policy A against policy B (both in --policies), "
+                             "per house and overall, in summary.md and results.json (\"compared\")")
     parser.add_argument("--pictures", type=int, default=2, help="episodes per house and policy drawn as PNG")
     parser.add_argument("--max-viewpoints", type=int, default=40)
     parser.add_argument("--max-distance", type=float, default=200.0, help="metres")
@@ -121,8 +124,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             parser.error("--sequence and --robots must be >= 1, --move-prob in [0, 1]")
         if not args.memory_modes or any(m not in ("on", "off") for m in args.memory_modes):
             parser.error(f"--memory: on, off or on,off (got {args.memory!r})")
-        if args.mode != "inprocess" or args.jobs != 1 or args.rerun or args.record:
-            parser.error("--sequence runs in process, one job, without --rerun or --record")
+        if args.mode != "inprocess" or args.jobs != 1 or args.rerun or args.record or args.compare:
+            parser.error("--sequence runs in process, one job, without --rerun, --record or --compare")
     if (args.rerun is not None or args.record is not None) and args.mode == "inprocess" and args.jobs > 1:
         parser.error("--rerun and --record record in-process episodes with --jobs 1 only (or use --mode services)")
     _check_executor(parser, args)
@@ -146,6 +149,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             args.policy_list.append(variant.name)
     if not args.policy_list:
         parser.error(f"no policy; choose from {sorted(KNOWN)}")
+    args.compare_pairs = []
+    for pair in (p.strip() for p in args.compare.split(",")):
+        a, sep, b = pair.partition(":")
+        if not pair:
+            continue
+        if not sep or a not in args.policy_list or b not in args.policy_list or a == b:
+            parser.error(f"--compare {pair!r}: A:B with two different policies of the run ({', '.join(args.policy_list)})")
+        args.compare_pairs.append((a, b))
     if args.mode == "services" and args.profile != "default":
         parser.error("--profile needs --mode inprocess (services read their own settings)")
     if args.episodes < 1 or args.jobs < 1:
@@ -444,8 +455,9 @@ def main(argv: list[str] | None = None) -> int:
             "houses": [str(h) for h in args.house], "policies": args.policy_list, "episodes_per_house": args.episodes,
             "wall_s": round(wall_s, 1), "episodes_run": ran, "resumed": resumed,
             "episodes_per_minute": round(ran / wall_s * 60, 2) if wall_s and ran else None, **extra}
-    results = write_results(args.out, sort_records(records, args.policy_list), meta)
-    print(summary_markdown(results["summary"], meta, results["paired_vs_random"], results["near_target"]))
+    results = write_results(args.out, sort_records(records, args.policy_list), meta, args.compare_pairs)
+    print(summary_markdown(results["summary"], meta, results["paired_vs_random"], results["near_target"],
+                           results.get("compared")))
     pictures = sorted((args.out / "pictures").glob("*.png")) if (args.out / "pictures").is_dir() else []
     print(f"results: {args.out / 'results.json'}\nsummary: {args.out / 'summary.md'}")
     if pictures:

@@ -2,7 +2,8 @@
 success rate, with 95% bootstrap confidence intervals, in the paper's Table A shape (one row per
 policy, one column per house, plus all houses together), and each policy's paired SPL difference
 against the baseline `random` over the episodes both ran, with a 95% paired bootstrap interval
-(episodes resampled with replacement, the same resample for both policies)."""
+(episodes resampled with replacement, the same resample for both policies); with `--compare A:B`,
+the same paired difference between two named policies (results.json "compared")."""
 
 from __future__ import annotations
 
@@ -51,22 +52,35 @@ def paired_difference(pairs: Sequence[tuple[float, float]], level: float = 0.95,
             "relative": float(a.mean() / base - 1.0) if base > 0 else None}
 
 
-def paired(records: list[EpisodeRecord], baseline: str = BASELINE, key: str = "spl") -> dict[str, dict[str, dict]]:
-    """{house: {policy: paired difference against the baseline}} plus "all" (no baseline: {})."""
-    by = {(r.house, r.episode, r.policy): getattr(r, key) for r in records}
+def _differences(records: list[EpisodeRecord], rows: list[tuple[str, str, str]],
+                 key: str = "spl") -> dict[str, dict[str, dict]]:
+    """{house: {name: paired difference of policy a against policy b}} for each row (name, a, b),
+    over the episodes both ran, plus "all"."""
+    by = {(r.house, r.episode, r.policy): float(getattr(r, key)) for r in records}
     houses = sorted({r.house for r in records})
-    policies = [p for p in dict.fromkeys(r.policy for r in records) if p != baseline]
     out: dict[str, dict[str, dict]] = {}
-    if not any(r.policy == baseline for r in records):
-        return out
     for house in [*houses, ALL] if len(houses) > 1 else houses:
         out[house] = {}
-        for policy in policies:
-            pairs = [(float(v), float(by[(h, e, baseline)])) for (h, e, p), v in by.items()
-                     if p == policy and (house == ALL or h == house) and (h, e, baseline) in by]
+        for name, a, b in rows:
+            pairs = [(v, by[(h, e, b)]) for (h, e, p), v in by.items()
+                     if p == a and (house == ALL or h == house) and (h, e, b) in by]
             if pairs:
-                out[house][policy] = paired_difference(pairs)
+                out[house][name] = paired_difference(pairs)
     return out
+
+
+def paired(records: list[EpisodeRecord], baseline: str = BASELINE, key: str = "spl") -> dict[str, dict[str, dict]]:
+    """{house: {policy: paired difference against the baseline}} plus "all" (no baseline: {})."""
+    if not any(r.policy == baseline for r in records):
+        return {}
+    policies = [p for p in dict.fromkeys(r.policy for r in records) if p != baseline]
+    return _differences(records, [(p, p, baseline) for p in policies], key)
+
+
+def compared(records: list[EpisodeRecord], pairs: Sequence[tuple[str, str]]) -> dict[str, dict[str, dict]]:
+    """`lgr eval --compare A:B`: {house: {"A − B": paired SPL difference}} plus "all" — e.g. a
+    policy against its knowledge-free bound (`lgr-fused` − `lgr-fused@frontier`)."""
+    return _differences(records, [(f"{a} − {b}", a, b) for a, b in pairs])
 
 
 def _cell(records: list[EpisodeRecord]) -> dict:
@@ -102,15 +116,18 @@ def sort_records(records: list[EpisodeRecord], policies: list[str]) -> list[Epis
     return sorted(records, key=lambda r: (r.house, r.episode, order.get(r.policy, len(order)), r.policy))
 
 
-def write_results(out: Path, records: list[EpisodeRecord], meta: dict) -> dict:
+def write_results(out: Path, records: list[EpisodeRecord], meta: dict,
+                  compare: Sequence[tuple[str, str]] = ()) -> dict:
     summary = summarise(records)
     versus = paired(records)
     near = summarise_near(records)
     results = {"episodes": [r.to_json() for r in records], "summary": summary, "paired_vs_random": versus,
                "near_target": near, "meta": meta}
+    if compare:
+        results["compared"] = compared(records, compare)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
-    (out / "summary.md").write_text(summary_markdown(summary, meta, versus, near))
+    (out / "summary.md").write_text(summary_markdown(summary, meta, versus, near, results.get("compared")))
     return results
 
 
@@ -130,7 +147,8 @@ def _fmt_diff(cell: dict | None) -> str:
 
 
 def summary_markdown(summary: dict[str, dict[str, dict]], meta: dict,
-                     versus: dict[str, dict[str, dict]] | None = None, near: dict[str, dict] | None = None) -> str:
+                     versus: dict[str, dict[str, dict]] | None = None, near: dict[str, dict] | None = None,
+                     compare: dict[str, dict[str, dict]] | None = None) -> str:
     houses = list(summary)
     policies = list(dict.fromkeys(p for cells in summary.values() for p in cells))
     lines = [f"# ObjectNav results: {meta.get('command', '')}".rstrip(), ""]
@@ -149,6 +167,14 @@ def summary_markdown(summary: dict[str, dict[str, dict]], meta: dict,
                   "| policy | " + " | ".join(houses) + " |", "|---|" + "---|" * len(houses)]
         for policy in [p for p in policies if p != BASELINE]:
             lines.append(f"| {policy} | " + " | ".join(_fmt_diff(versus.get(h, {}).get(policy)) for h in houses) + " |")
+        lines.append("")
+    if compare:
+        names = list(dict.fromkeys(n for cells in compare.values() for n in cells))
+        lines += ["## SPL, paired comparisons (`--compare`)", "",
+                  "Mean difference A − B over the episodes both ran [95% paired bootstrap CI] (relative).", "",
+                  "| A − B | " + " | ".join(houses) + " |", "|---|" + "---|" * len(houses)]
+        for name in names:
+            lines.append(f"| {name} | " + " | ".join(_fmt_diff(compare.get(h, {}).get(name)) for h in houses) + " |")
         lines.append("")
     lines += near_markdown(near or {})
     return "\n".join(lines)
