@@ -243,3 +243,29 @@ def test_the_context_branch_extends_a_trained_network_as_a_no_op_then_learns(dat
     assert state["architecture"]["context"] and state["state_dict"]["context.weight"].abs().sum() > 0
     with pytest.raises(ValueError, match="cannot start"):
         train(dataset, tmp_path / "x.pt", epochs=1, seed=0, validation=[], init=weights, arch=Architecture())
+
+
+def test_the_width_is_a_field_of_the_weights_file_and_loading_checks_it(dataset, weights, tmp_path, capsys):
+    from lgr_perception.learned import cli
+
+    out = tmp_path / "w.pt"
+    assert cli.main(["--data", str(dataset), "--out", str(out), "--epochs", "1", "--batch", "2",
+                     "--validation", "--widths", "6", "8", "10", "12", "--decoder-width", "5",
+                     "--max-steps", "1"]) == 0
+    state = torch.load(out, weights_only=True)
+    assert state["architecture"]["widths"] == (6, 8, 10, 12) and state["architecture"]["decoder_width"] == 5
+    net, _ = load_network(out)
+    assert net.arch.widths == (6, 8, 10, 12)
+    # a record that does not fit its tensors is refused, by name
+    state["architecture"]["widths"] = [6, 8, 10, 14]
+    torch.save(state, tmp_path / "lying.pt")
+    with pytest.raises(ValueError, match="do not fit its architecture record"):
+        load_network(tmp_path / "lying.pt")
+    state["architecture"]["widths"] = [6, 8, 10]
+    torch.save(state, tmp_path / "three.pt")
+    with pytest.raises(ValueError, match="4 channel counts"):
+        load_network(tmp_path / "three.pt")
+    # --init keeps its network's widths: asking for others is an error, not a silent resize
+    assert cli.main(["--data", str(dataset), "--out", str(tmp_path / "x.pt"), "--init", str(weights),
+                     "--widths", "6", "8", "10", "12", "--max-steps", "0"]) == 1
+    assert "cannot change them" in capsys.readouterr().err

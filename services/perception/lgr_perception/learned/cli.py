@@ -2,6 +2,7 @@
 module for the loss, the augmentation, the checkpoints and `--resume`).
 
     lgr perception train --data DIR [--data DIR2 ...] --out FILE --epochs E --seed S [--init WEIGHTS]
+                         [--widths W0 W1 W2 W3] [--decoder-width WD] [--context]
                          [--resume] [--batch 16] [--lr 3e-3]
 
 A progress bar and the epoch records on stderr; the training record (without its history) as one
@@ -34,15 +35,28 @@ def _progress(step: int, total: int, loss: float, started: float, epoch: int) ->
 
 
 def _architecture(args: argparse.Namespace) -> Architecture | None:
-    if not args.context:
-        return None
+    """The network `--widths`, `--decoder-width` and `--context` ask for; None: the default
+    (or, with `--init`, that file's)."""
+    sized = args.widths is not None or args.decoder_width is not None
     if args.init is None:
-        return Architecture(context=True)
-    try:
-        state = torch.load(args.init, map_location="cpu", weights_only=True)
-        return dataclasses.replace(Architecture.from_dict(state["architecture"]), context=True)
-    except (KeyError, RuntimeError, TypeError, AttributeError) as exc:
-        raise ValueError(f"--init {args.init}: not a weights file of this command ({exc})") from exc
+        if not (args.context or sized):
+            return None
+        base = Architecture()
+    else:
+        try:
+            state = torch.load(args.init, map_location="cpu", weights_only=True)
+            base = Architecture.from_dict(state["architecture"])
+        except (KeyError, RuntimeError, TypeError, AttributeError, ValueError) as exc:
+            raise ValueError(f"--init {args.init}: not a weights file of this command ({exc})") from exc
+        if sized and (tuple(args.widths or base.widths) != base.widths
+                      or (args.decoder_width or base.decoder_width) != base.decoder_width):
+            raise ValueError(f"--init {args.init}: its network has widths {list(base.widths)} and decoder "
+                             f"width {base.decoder_width}; --widths/--decoder-width cannot change them")
+        if not args.context:
+            return None
+    return dataclasses.replace(base, widths=tuple(args.widths or base.widths),
+                               decoder_width=args.decoder_width or base.decoder_width,
+                               context=args.context or base.context)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -63,6 +77,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint-every", type=int, default=100, help="steps between checkpoints")
     parser.add_argument("--context", action="store_true",
                         help="add the global context branch (model.py) to the network (with --init: to its network)")
+    parser.add_argument("--widths", type=int, nargs=4, default=None, metavar="W",
+                        help="the encoder's channels at its 4 levels (default 16 32 64 128; recorded in the weights file)")
+    parser.add_argument("--decoder-width", type=int, default=None, help="the decoder's channels (default 24)")
     parser.add_argument("--resume", action="store_true", help="continue from FILE.ckpt")
     parser.add_argument("--max-steps", type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -73,11 +90,14 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--data {data}: no manifest.json (make one with `lgr perception dataset`)")
     if args.init is not None and not args.init.is_file():
         parser.error(f"--init {args.init}: no such file")
+    if (args.widths is not None and min(args.widths) < 1) or (args.decoder_width is not None and args.decoder_width < 1):
+        parser.error("--widths and --decoder-width must be >= 1")
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="\n%(message)s")
     try:
+        arch = _architecture(args)
         record = train(args.data, args.out, args.epochs, args.seed, args.batch, args.lr, args.validation,
                        args.resume, args.checkpoint_every, args.threads, max_steps=args.max_steps,
-                       progress=_progress, init=args.init, arch=_architecture(args))
+                       progress=_progress, init=args.init, arch=arch)
     except ValueError as exc:
         print(f"lgr perception train: {exc}", file=sys.stderr)
         return 1

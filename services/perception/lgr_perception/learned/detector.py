@@ -56,9 +56,18 @@ def load_network(path: Path) -> tuple[SegmentationNet, dict]:
         state = torch.load(path, map_location="cpu", weights_only=True)
         if list(state["classes"]) != list(CLASSES):
             raise ValueError(f"{path}: weights trained on another class list")
-        net = SegmentationNet(Architecture.from_dict(state["architecture"]))
+        try:
+            arch = Architecture.from_dict(state["architecture"])
+        except ValueError as exc:
+            raise ValueError(f"{path}: its architecture record is not one: {exc}") from exc
+        net = SegmentationNet(arch)
+        shapes = {k: tuple(v.shape) for k, v in net.state_dict().items()}
+        stored = {k: tuple(v.shape) for k, v in state["state_dict"].items()}
+        if shapes != stored:  # the architecture record (widths, decoder width, context) must fit the tensors
+            wrong = sorted(k for k in set(shapes) | set(stored) if shapes.get(k) != stored.get(k))
+            raise ValueError(f"{path}: its tensors do not fit its architecture record {arch} ({wrong[:3]} ...)")
         net.load_state_dict(state["state_dict"])
-    except (KeyError, RuntimeError, TypeError) as exc:
+    except (KeyError, RuntimeError, TypeError, AttributeError) as exc:
         raise ValueError(f"{path}: not a weights file of `lgr perception train` ({exc})") from exc
     return fold_batchnorm(net.eval()), json.loads(state.get("training", "{}"))
 

@@ -40,6 +40,13 @@ class Architecture:
     decoder_width: int = 24
     context: bool = False
 
+    def __post_init__(self) -> None:
+        if len(self.widths) != 4 or any(int(w) < 1 for w in self.widths) or self.decoder_width < 1:
+            raise ValueError(f"widths must be 4 channel counts >= 1 and decoder_width >= 1, not "
+                             f"{self.widths} / {self.decoder_width}")
+        if self.in_channels < 1 or self.classes < 2:
+            raise ValueError(f"in_channels must be >= 1 and classes >= 2, not {self.in_channels} / {self.classes}")
+
     def to_dict(self) -> dict:
         return asdict(self)
 

@@ -160,7 +160,7 @@ def train(data_dir: Path | list[Path], out: Path, epochs: int, seed: int, batch_
     checkpoint = out.with_name(out.name + ".ckpt")
     step, history, seconds = 0, [], 0.0
     config = {"epochs": epochs, "seed": seed, "batch": batch_size, "lr": lr, "validation": held,
-              "data": [str(r) for r in roots], "init": init_record}
+              "data": [str(r) for r in roots], "init": init_record, "architecture": arch.to_dict()}
     if resume and checkpoint.is_file():
         state = torch.load(checkpoint, weights_only=False)
         if state["config"] != config:
