@@ -10,6 +10,8 @@ alone, the floor both share. Target: a few ms per message, below the peer.
 The `learned` detector (a network on RGB and depth, the shipped weights) is timed in the same
 turns: decode of the RGB and depth PNGs, one batched forward pass over the 8 views on the torch
 threads it is given (`LGR_PERCEPTION_THREADS`, default 1), instances, localisation. Goal: <= 150 ms per message on 2 cores.
+With `LGR_PERCEPTION_WEIGHTS=FILE` (the service's setting) the `learned` line times those weights,
+and one more line the shipped ones in the same turns (a candidate against what ships).
 """
 
 from __future__ import annotations
@@ -115,11 +117,16 @@ def main() -> None:
     detector = build_detector(PerceptionConfig())
 
     threads = int(os.environ.get("LGR_PERCEPTION_THREADS", "1"))
-    learned = build_detector(PerceptionConfig(detector="learned", learned=LearnedConfig(threads=threads)))
+    weights = os.environ.get("LGR_PERCEPTION_WEIGHTS", "")
+    learned = build_detector(PerceptionConfig(detector="learned", learned=LearnedConfig(threads=threads,
+                                                                                         weights=weights)))
+    fns = {"ours": detector.detect, "peer": scipy_peer, "floor": decode_only, "learned": learned.detect}
+    if weights:
+        shipped = build_detector(PerceptionConfig(detector="learned", learned=LearnedConfig(threads=threads)))
+        fns["shipped"] = shipped.detect
 
     # Interleaved, so that the load of the shared machine falls on all of them alike.
-    times = interleaved_ms({"ours": detector.detect, "peer": scipy_peer, "floor": decode_only,
-                            "learned": learned.detect}, messages, repeat=5)
+    times = interleaved_ms(fns, messages, repeat=5)
     ours, peer, floor = times["ours"], times["peer"], times["floor"]
     detections = sum(len(v.detections) for m in messages for v in detector.detect(m).views)
     emit("perception_detect_8views", ours, "ms", "scipy.ndimage labelled stats", peer,
@@ -127,7 +134,12 @@ def main() -> None:
     emit("perception_png_decode_8views", floor, "ms", "semantic detector (decode included)", ours)
     found = sum(len(v.detections) for m in messages for v in learned.detect(m).views)
     emit("perception_learned_8views", times["learned"], "ms", "semantic detector (same run)", ours,
-         detections_per_message=round(found / len(messages), 1), torch_threads=learned.threads, goal_ms=150)
+         detections_per_message=round(found / len(messages), 1), torch_threads=learned.threads, goal_ms=150,
+         weights=learned.weights_id)
+    if weights:
+        found = sum(len(v.detections) for m in messages for v in shipped.detect(m).views)
+        emit("perception_learned_shipped_8views", times["shipped"], "ms", "semantic detector (same run)", ours,
+             detections_per_message=round(found / len(messages), 1), weights=shipped.weights_id)
 
 
 if __name__ == "__main__":
