@@ -102,7 +102,7 @@ async def measure(mode: str, message: ViewsMessage, payload: bytes, tls: dict[st
     acks: asyncio.Queue[float] = asyncio.Queue()
     ack_sub = bus.session.declare_subscriber(
         ACK, lambda s: loop.call_soon_threadsafe(acks.put_nowait, struct.unpack("<d", s.payload.to_bytes())[0]))
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [os.environ.get("PYTHONPATH"), str(ROOT)]))}
     receiver = subprocess.Popen([sys.executable, "-c", RECEIVER, mode, receiver_ep, sender_ep,
                                  json.dumps({**(tls or {}).get("receiver", {}), "shm": shm})], env=env)
     key = keys.views("robot0")
