@@ -25,8 +25,8 @@ def test_bad_arguments_are_refused(tmp_path, capsys) -> None:
             parse_args(["--house", str(HOUSE), "--out", str(tmp_path), "--policies", "random,lgr-fused",
                         "--compare", compare])
         assert "--compare" in capsys.readouterr().err
-    args = parse_args(["--house", str(HOUSE), "--out", str(tmp_path), "--policies", "random,lgr-fused,lgr-fused@frontier",
-                       "--compare", "lgr-fused:lgr-fused@frontier"])
+    args = parse_args(["--house", str(HOUSE), "--out", str(tmp_path),
+                       "--policies", "random,lgr-fused,lgr-fused@frontier", "--compare", "lgr-fused:lgr-fused@frontier"])
     assert args.compare_pairs == [("lgr-fused", "lgr-fused@frontier")]
 
 

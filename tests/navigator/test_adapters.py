@@ -17,7 +17,7 @@ from lgr_common.messages import (
     RobotPose,
     SnapshotQuery,
 )
-from lgr_navigator.adapters import MapFeed, ZenohMapper, ZenohSimulator
+from lgr_navigator.adapters import MapFeed, BusMapper, BusSimulator
 
 from tests.navigator.navigator_world import map_state, room
 
@@ -51,7 +51,7 @@ async def test_map_after_waits_for_the_viewpoint_on_the_feed(mesh) -> None:
     try:
         feed = MapFeed(navigator)
         task = asyncio.ensure_future(feed.run())
-        mapper = ZenohMapper(navigator, feed, "r1", timeout_s=10, poll_s=5)
+        mapper = BusMapper(navigator, feed, "r1", timeout_s=10, poll_s=5)
         # The answer to the target feedback, before any viewpoint: it covers none.
         fresh = map_state(room(), POSE, viewpoint=0, episode_id="ep")
         fresh = fresh.model_copy(update={"grid_info": fresh.grid_info.model_copy(update={"rows": 0, "cols": 0})})
@@ -88,11 +88,11 @@ async def test_a_lost_map_publication_is_recovered_by_snapshot(mesh) -> None:
 
     try:
         world.queryable(keys.mapper("snapshot"), SnapshotQuery, snapshot)
-        mapper = ZenohMapper(navigator, MapFeed(navigator), "r1", timeout_s=10, poll_s=0.2, query_timeout_s=0.5)
+        mapper = BusMapper(navigator, MapFeed(navigator), "r1", timeout_s=10, poll_s=0.2, query_timeout_s=0.5)
         state = await mapper.map_after("ep", 2)
         assert state.viewpoint == 2 and asked and asked[0].episode_id == "ep"
         with pytest.raises(QueryTimeout):
-            await ZenohMapper(navigator, MapFeed(navigator), "r1", timeout_s=0.6, poll_s=0.2,
+            await BusMapper(navigator, MapFeed(navigator), "r1", timeout_s=0.6, poll_s=0.2,
                               query_timeout_s=0.5).map_after("ep", 3)
     finally:
         navigator.close()
@@ -114,10 +114,10 @@ async def test_simulator_and_feedback_queries_reach_the_robots_keys(mesh) -> Non
     try:
         world.queryable(keys.sim("capture"), CaptureCommand, capture)
         world.queryable(keys.mapper("feedback"), FrontierFeedback, feedback)
-        simulator = ZenohSimulator(navigator, "r7", timeout_s=0.5)
+        simulator = BusSimulator(navigator, "r7", timeout_s=0.5)
         result = await answered(lambda: simulator.capture(CaptureCommand(episode_id="ep", viewpoint=3)))
         assert result.viewpoint == 3 and result.views == 8
-        mapper = ZenohMapper(navigator, MapFeed(navigator), "r7", query_timeout_s=0.5)
+        mapper = BusMapper(navigator, MapFeed(navigator), "r7", query_timeout_s=0.5)
         state = await answered(lambda: mapper.feedback(FrontierFeedback(episode_id="ep", unreachable=[4])))
         assert state.unreachable == [4]
         assert set(seen) == {"lgr/r7/sim/capture", "lgr/r7/mapper/feedback"}

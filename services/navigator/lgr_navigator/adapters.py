@@ -1,5 +1,6 @@
-"""Zenoh adapters of the episode loop's ports: the simulator's queryables and the mapper's map
-publications and queryables, for one robot id.
+"""Bus adapters of the episode loop's ports (on Zenoh, or on the in-process LoopbackBus of `lgr
+eval --mode inprocess`): the simulator's queryables and the mapper's map publications and
+queryables, for one robot id.
 
 `MapFeed` holds one wildcard subscription to `lgr/*/map` for the whole process and keeps the
 newest map per robot; `map_after` waits on it for the viewpoint it needs, and asks the mapper
@@ -29,7 +30,7 @@ from lgr_common.messages import (
 )
 
 
-class ZenohSimulator:
+class BusSimulator:
     """SimulatorPort over the simulator's queryables `lgr/{r}/sim/{capture,move}`."""
 
     def __init__(self, bus: Bus, robot: str, timeout_s: float = 60.0) -> None:
@@ -81,7 +82,7 @@ class MapFeed:
             return state if _covers(state, episode_id, viewpoint) else None
 
 
-class ZenohMapper:
+class BusMapper:
     """MapperPort over `lgr/{r}/map` and the mapper's queryables `lgr/{r}/mapper/{snapshot,feedback}`."""
 
     def __init__(self, bus: Bus, feed: MapFeed, robot: str, timeout_s: float = 120.0,
@@ -111,7 +112,7 @@ class ZenohMapper:
         return state
 
 
-class ZenohMemory:
+class BusMemory:
     """MemoryPort over the mapper's MRID queryables `lgr/{r}/mapper/{recall,absent}`."""
 
     def __init__(self, bus: Bus, robot: str, timeout_s: float = 10.0) -> None:

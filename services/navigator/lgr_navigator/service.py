@@ -1,5 +1,5 @@
 """The navigator service: answers `lgr/{r}/navigator/run` (NavigateCommand -> NavigateResult)
-for every robot id, driving the episode loop through the Zenoh adapters of its ports.
+for every robot id, driving the episode loop through the bus adapters of its ports.
 
 One episode at a time per robot: a second `run` for a robot that is driving is refused with an
 error (a queued run would drive a robot whose simulator another episode has just reset).
@@ -15,7 +15,7 @@ from lgr_common.logs import log_context
 from lgr_common.messages import NavigateCommand, NavigateResult
 from lgr_common.service import ServiceContext
 
-from lgr_navigator.adapters import MapFeed, ZenohMapper, ZenohMemory, ZenohSimulator
+from lgr_navigator.adapters import MapFeed, BusMapper, BusMemory, BusSimulator
 from lgr_navigator.episode import run_episode
 from lgr_navigator.settings import NavigatorSettings
 
@@ -40,10 +40,10 @@ async def main(ctx: ServiceContext[NavigatorSettings]) -> None:
         driving[robot] = command.episode_id
         try:
             with log_context(robot=robot):
-                sim = ZenohSimulator(ctx.bus, robot, settings.navigator_command_timeout_s)
-                mapper = ZenohMapper(ctx.bus, feed, robot, settings.navigator_map_timeout_s,
+                sim = BusSimulator(ctx.bus, robot, settings.navigator_command_timeout_s)
+                mapper = BusMapper(ctx.bus, feed, robot, settings.navigator_map_timeout_s,
                                      settings.navigator_snapshot_poll_s, settings.navigator_command_timeout_s)
-                memory = ZenohMemory(ctx.bus, robot, settings.navigator_command_timeout_s)
+                memory = BusMemory(ctx.bus, robot, settings.navigator_command_timeout_s)
                 result = await run_episode(command, sim, mapper, config, memory=memory)
         finally:
             del driving[robot]

@@ -155,7 +155,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         if not pair:
             continue
         if not sep or a not in args.policy_list or b not in args.policy_list or a == b:
-            parser.error(f"--compare {pair!r}: A:B with two different policies of the run ({', '.join(args.policy_list)})")
+            parser.error(f"--compare {pair!r}: A:B with two different policies of the run "
+                         f"({', '.join(args.policy_list)})")
         args.compare_pairs.append((a, b))
     if args.mode == "services" and args.profile != "default":
         parser.error("--profile needs --mode inprocess (services read their own settings)")
