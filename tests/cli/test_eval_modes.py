@@ -1,6 +1,7 @@
 """`lgr eval --mode inprocess` and `--mode services` give identical results.json metrics (wall
-time aside) for the same seed: the same cores, wired directly or through the running services
-(`lgr up` on ports of this test), with two robots at once in services mode."""
+time aside) for the same seed, end to end: the services on a LoopbackBus in the evaluator's
+process, or as the processes of `lgr up` (ports of this test) over Zenoh, with two robots at once
+in services mode. The fast in-process check of the same equality is test_eval_inprocess.py."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from tests.conftest import HOUSES
 pytestmark = pytest.mark.slow
 ARGS = ["--house", str(HOUSES / "procthor_kitchen_living_mq8.json"), "--episodes", "2",
         "--policies", "lgr-fused,random", "--seed", "3", "--pictures", "1"]
+FAST = {"LGR_SIM_RENDERER": "tiny", "LGR_SIM_WIDTH": "64", "LGR_SIM_HEIGHT": "48", "LGR_SIM_VIEWS": "4"}
 
 
 def evaluate(out, mode: str, env: dict[str, str], jobs: int = 1) -> dict:
@@ -36,9 +38,10 @@ def metrics(results: dict) -> list[dict]:
 
 
 def test_inprocess_and_services_give_identical_metrics(tmp_path, local_stack_env) -> None:
-    inprocess = evaluate(tmp_path / "inprocess", "inprocess", local_stack_env)
-    with LocalStack(local_stack_env, log_path=tmp_path / "services.log"):
-        services = evaluate(tmp_path / "services", "services", local_stack_env, jobs=2)
+    env = {**local_stack_env, **FAST}  # small renders: what is compared is the wiring, not the pixels
+    inprocess = evaluate(tmp_path / "inprocess", "inprocess", env)
+    with LocalStack(env, log_path=tmp_path / "services.log"):
+        services = evaluate(tmp_path / "services", "services", env, jobs=2)
     assert len(inprocess["episodes"]) == 4
     assert all(e["error"] is None for e in inprocess["episodes"] + services["episodes"])
     assert metrics(services) == metrics(inprocess)
