@@ -31,6 +31,49 @@ def _closed_port() -> int:
         return s.getsockname()[1]
 
 
+async def _first_feedback(bus: Bus) -> None:
+    """Until the mapper answers (Zenoh peers need a moment to connect; the loopback answers the
+    first): the feedback with a target also starts episode e1's map."""
+    for _ in range(100):
+        try:
+            await bus.query(keys.mapper("feedback", "robot0"), FrontierFeedback(episode_id="e1", target="toilet"),
+                            MapState, timeout_s=0.5)
+            return
+        except QueryTimeout:
+            await asyncio.sleep(0.1)
+
+
+async def _bad_input_then_a_map(bus: Bus, maps) -> MapState:
+    """Garbage and a truncated frame on every key, a message of robot0 on robot1's key and an
+    invalid query (all refused), then valid views and detections: the map they make."""
+    for key in (keys.views("robot0"), keys.pose("robot0"), keys.detections("robot0")):
+        bus.publish_bytes(key, b"garbage")
+        bus.publish_bytes(key, b"LGR\x01\xff\xff\xff\xff")
+    views = views_message(room(6.0, 4.0, door=(2.5, 3.5)), 3.0, 2.0)
+    bus.publish(keys.views("robot1"), views)  # a message of robot0 on robot1's key: dropped
+    with pytest.raises(RemoteError):
+        await bus.query(keys.mapper("snapshot", "robot0"), PoseMessage(robot_id="robot0", episode_id="e1",
+                                                                        pose=RobotPose(x=0, z=0)), MapState)
+    bus.publish(keys.views("robot0"), views)
+    bus.publish(keys.detections("robot0"), detections_message(views, {0: [("sink", (3.0, 0.8, 3.5))]}))
+    state = (await asyncio.wait_for(maps.get(), 20)).message
+    assert state.viewpoint == 0 and state.frontiers and state.ranker_failures == state.ranker_calls > 0
+    return state
+
+
+async def _a_bump_reaches_the_map(bus: Bus) -> None:
+    bump = PoseMessage(robot_id="robot0", episode_id="e1", pose=RobotPose(x=3.0, z=2.5), bumped=True,
+                       contact_xz=(3.0, 2.8))
+    bus.publish(keys.pose("robot0"), bump)
+    for _ in range(50):
+        snapshot = await bus.query(keys.mapper("snapshot", "robot0"), SnapshotQuery(), MapState)
+        frame = GridFrame.from_info(snapshot.grid_info)
+        if snapshot.grid.to_numpy()[frame.to_cell(3.0, 2.8)] == CellState.OCCUPIED:
+            return
+        await asyncio.sleep(0.1)
+    raise AssertionError("the bumper contact never reached the map")
+
+
 @pytest.mark.slow
 async def test_the_mapper_publishes_valid_maps_and_survives_bad_input(mesh):
     env = {**os.environ, **mesh.env("mapper", members=("test",)), "LGR_LOG_LEVEL": "WARNING",
@@ -46,41 +89,12 @@ async def test_the_mapper_publishes_valid_maps_and_survives_bad_input(mesh):
         while beat.status == "starting":
             beat = (await asyncio.wait_for(health.get(), 10)).message
         assert beat.service == "mapper" and beat.status == "ok"
-        for _ in range(100):
-            try:
-                await bus.query(keys.mapper("feedback", "robot0"), FrontierFeedback(episode_id="e1", target="toilet"),
-                                MapState, timeout_s=0.5)
-                break
-            except QueryTimeout:
-                await asyncio.sleep(0.1)
+        await _first_feedback(bus)
         await asyncio.sleep(0.3)
-
-        for key in (keys.views("robot0"), keys.pose("robot0"), keys.detections("robot0")):
-            bus.publish_bytes(key, b"garbage")
-            bus.publish_bytes(key, b"LGR\x01\xff\xff\xff\xff")
-        views = views_message(room(6.0, 4.0, door=(2.5, 3.5)), 3.0, 2.0)
-        bus.publish(keys.views("robot1"), views)  # a message of robot0 on robot1's key: dropped
-        with pytest.raises(RemoteError):
-            await bus.query(keys.mapper("snapshot", "robot0"), PoseMessage(robot_id="robot0", episode_id="e1",
-                                                                            pose=RobotPose(x=0, z=0)), MapState)
-        bus.publish(keys.views("robot0"), views)
-        bus.publish(keys.detections("robot0"), detections_message(views, {0: [("sink", (3.0, 0.8, 3.5))]}))
-        state = (await asyncio.wait_for(maps.get(), 20)).message
-        assert state.viewpoint == 0 and state.frontiers and state.ranker_failures == state.ranker_calls > 0
+        state = await _bad_input_then_a_map(bus, maps)
         assert state.grid.to_numpy().shape == (state.grid_info.rows, state.grid_info.cols)
         assert state.score_map.to_numpy().dtype == np.float32
-
-        bump = PoseMessage(robot_id="robot0", episode_id="e1", pose=RobotPose(x=3.0, z=2.5), bumped=True,
-                           contact_xz=(3.0, 2.8))
-        bus.publish(keys.pose("robot0"), bump)
-        for _ in range(50):
-            snapshot = await bus.query(keys.mapper("snapshot", "robot0"), SnapshotQuery(), MapState)
-            frame = GridFrame.from_info(snapshot.grid_info)
-            if snapshot.grid.to_numpy()[frame.to_cell(3.0, 2.8)] == CellState.OCCUPIED:
-                break
-            await asyncio.sleep(0.1)
-        else:
-            raise AssertionError("the bumper contact never reached the map")
+        await _a_bump_reaches_the_map(bus)
 
         await asyncio.sleep(0.5)
         beat = (await asyncio.wait_for(health.get(), 10)).message
@@ -119,37 +133,10 @@ async def test_the_service_main_on_either_bus_maps_and_survives_bad_input(mesh, 
     client = buses.open(mesh.settings("test"))
     try:
         maps = client.subscribe(keys.map_state("robot0"), MapState, latest=False)
-        for _ in range(100):  # Zenoh peers need a moment to connect; the loopback answers the first
-            try:
-                await client.query(keys.mapper("feedback", "robot0"),
-                                   FrontierFeedback(episode_id="e1", target="toilet"), MapState, timeout_s=0.5)
-                break
-            except QueryTimeout:
-                await asyncio.sleep(0.1)
-        for key in (keys.views("robot0"), keys.pose("robot0"), keys.detections("robot0")):
-            client.publish_bytes(key, b"garbage")
-            client.publish_bytes(key, b"LGR\x01\xff\xff\xff\xff")
-        views = views_message(room(6.0, 4.0, door=(2.5, 3.5)), 3.0, 2.0)
-        client.publish(keys.views("robot1"), views)  # a message of robot0 on robot1's key: dropped
-        with pytest.raises(RemoteError):
-            await client.query(keys.mapper("snapshot", "robot0"), PoseMessage(robot_id="robot0", episode_id="e1",
-                                                                               pose=RobotPose(x=0, z=0)), MapState)
-        client.publish(keys.views("robot0"), views)
-        client.publish(keys.detections("robot0"), detections_message(views, {0: [("sink", (3.0, 0.8, 3.5))]}))
-        state = (await asyncio.wait_for(maps.get(), 20)).message
-        assert state.viewpoint == 0 and state.frontiers and state.ranker_failures == state.ranker_calls > 0
+        await _first_feedback(client)
+        state = await _bad_input_then_a_map(client, maps)
         assert [o.label for o in state.objects] == ["sink"]
-        bump = PoseMessage(robot_id="robot0", episode_id="e1", pose=RobotPose(x=3.0, z=2.5), bumped=True,
-                           contact_xz=(3.0, 2.8))
-        client.publish(keys.pose("robot0"), bump)
-        for _ in range(50):
-            snapshot = await client.query(keys.mapper("snapshot", "robot0"), SnapshotQuery(), MapState)
-            frame = GridFrame.from_info(snapshot.grid_info)
-            if snapshot.grid.to_numpy()[frame.to_cell(3.0, 2.8)] == CellState.OCCUPIED:
-                break
-            await asyncio.sleep(0.1)
-        else:
-            raise AssertionError("the bumper contact never reached the map")
+        await _a_bump_reaches_the_map(client)
         assert sum(counters.get("bus_invalid", key_expr=k) for k in (keys.views(), keys.pose(), keys.detections())) == 6
         assert counters.get("input_rejected", kind="robot_mismatch") == 1
         assert counters.get("bumps") == 1 and counters.get("ranker_failures") >= 1
