@@ -126,8 +126,7 @@ def _soft_spl(outcome: EpisodeOutcome) -> float:
     judge = outcome.judge
     start = judge.shortest_path_m
     progress = 1.0 if start <= 0 else max(0.0, 1.0 - judge.distance_to_success_m / start)
-    longest = max(judge.path_length_m, start)
-    return progress * (1.0 if longest <= 0 else start / longest)
+    return progress * spl(True, start, judge.path_length_m)  # progress x the SPL's path efficiency
 
 
 @measure("distance_to_success_m", float)
