@@ -150,10 +150,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     if not args.policy_list:
         parser.error(f"no policy; choose from {sorted(KNOWN)}")
     args.compare_pairs = []
-    for pair in (p.strip() for p in args.compare.split(",")):
+    for pair in (p.strip() for p in args.compare.split(",") if p.strip()):
         a, sep, b = pair.partition(":")
-        if not pair:
-            continue
         if not sep or a not in args.policy_list or b not in args.policy_list or a == b:
             parser.error(f"--compare {pair!r}: A:B with two different policies of the run "
                          f"({', '.join(args.policy_list)})")
