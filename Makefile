@@ -37,8 +37,12 @@ redis: $(STAMP)
 demo: $(STAMP)
 	$(PY) scripts/demo.py
 
+# Two pytest workers, one test file each at a time (module fixtures are built once): most tests
+# wait on subprocesses and sockets, so two overlap well even on two cores.
+TEST_JOBS ?= 2
+
 test: $(STAMP) redis
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadfile
 
 bench: $(STAMP) redis
 	$(PY) benchmarks/run.py

@@ -28,6 +28,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.common import emit, log  # noqa: E402
+from lgr_cli.evaluation.report import bootstrap_ci  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 RUN = """
@@ -54,14 +55,6 @@ def run_tree(tree: Path) -> dict:
     result = json.loads(out.stdout.strip().splitlines()[-1])
     result["total_s"] = round(time.monotonic() - started, 2)
     return result
-
-
-def ratio_interval(ratios: list[float], samples: int = 4000, seed: int = 0) -> tuple[float, float, float]:
-    data = np.asarray(ratios)
-    rng = np.random.default_rng(seed)
-    means = data[rng.integers(0, data.size, size=(samples, data.size))].mean(axis=1)
-    low, high = np.percentile(means, [2.5, 97.5])
-    return float(data.mean()), float(low), float(high)
 
 
 def main() -> None:
@@ -91,10 +84,12 @@ def main() -> None:
          lambda r: 60.0 * (len(r["walls"]) - 1) / sum(r["walls"][1:])),  # the episodes after the first
     )
     for name, unit, value in measures:
-        mean, low, high = ratio_interval([value(this) / value(rev) for rev, this in pairs])
+        ratios = [value(this) / value(rev) for rev, this in pairs]
+        mean, (low, high) = float(np.mean(ratios)), bootstrap_ci(ratios)
         emit(name, float(np.mean([value(this) for _, this in pairs])), unit, f"{args.rev}, alternating turns",
              float(np.mean([value(rev) for rev, _ in pairs])), per_pair_ratio=round(mean, 3),
              per_pair_ratio_ci95=[round(low, 3), round(high, 3)], pairs=args.pairs)
+
 
 if __name__ == "__main__":
     main()

@@ -4,7 +4,6 @@ never reach the user's terminal; they are kept in the log at debug level (issue 
 from __future__ import annotations
 
 import json
-import logging
 import subprocess
 import sys
 from pathlib import Path
@@ -12,9 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lgr_simulator.config import RenderConfig, SimulatorConfig
 from lgr_simulator.house import parse_house, read_house_json
-from lgr_simulator.world import World
 
 REPO = Path(__file__).resolve().parents[2]
 HOUSE = REPO / "data" / "houses" / "procthor_4room_mq1.json"
@@ -39,17 +36,37 @@ def test_house_views_prints_only_its_own_lines(tmp_path):
     assert not [b for b in BANNER if b in result.stdout + result.stderr], result.stderr
 
 
-def test_the_banner_is_kept_in_the_log_at_debug_level(caplog, capfd):
-    house = parse_house(read_house_json(HOUSE), HOUSE.stem, str(HOUSE))
-    with caplog.at_level(logging.DEBUG, logger="lgr_simulator.world"):
-        world = World(house, SimulatorConfig(render=RenderConfig(renderer="egl")))
-        try:
-            if world.renderer != "egl":
-                pytest.skip("the EGL plugin does not load on this machine")
-            world.render(*centre_of_first_room(), 0.0)
-        finally:
-            world.close()
-    out, err = capfd.readouterr()
-    assert not [b for b in BANNER if b in out + err]
-    logged = " ".join(r.getMessage() for r in caplog.records if r.levelno == logging.DEBUG)
-    assert "GL_RENDERER" in logged
+WORLD = """
+import logging, sys
+from lgr_simulator.config import RenderConfig, SimulatorConfig
+from lgr_simulator.house import parse_house, read_house_json
+from lgr_simulator.world import World
+
+logging.basicConfig(filename=sys.argv[2], level=logging.WARNING)
+logging.getLogger("lgr_simulator.world").setLevel(logging.DEBUG)
+house = parse_house(read_house_json(sys.argv[1]), "house", sys.argv[1])
+world = World(house, SimulatorConfig(render=RenderConfig(renderer="egl")))
+try:
+    print(world.renderer)
+    if world.renderer == "egl":
+        world.render(float(sys.argv[3]), float(sys.argv[4]), 0.0)
+finally:
+    world.close()
+"""
+
+
+def test_the_banner_is_kept_in_the_log_at_debug_level(tmp_path):
+    """A World made, rendered and closed in a process of its own (whatever other tests of this
+    process left running cannot print into its fds): its stdout and stderr carry none of the
+    banners, its log has them at debug level."""
+    log_file = tmp_path / "world.log"
+    x, z = centre_of_first_room()
+    result = subprocess.run([sys.executable, "-c", WORLD, str(HOUSE), str(log_file), str(x), str(z)],
+                            capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
+    assert result.returncode == 0, result.stderr
+    if result.stdout.split()[-1:] != ["egl"]:
+        pytest.skip("the EGL plugin does not load on this machine")
+    assert result.stdout.split() == ["egl"], result.stdout
+    assert not [b for b in BANNER if b in result.stdout + result.stderr], result.stderr
+    logged = log_file.read_text()
+    assert "DEBUG" in logged and "GL_RENDERER" in logged
