@@ -8,7 +8,10 @@ Sender and receiver are separate processes on loopback; both stamp CLOCK_MONOTON
 all processes of the machine), and the receiver sends its stamp back, so the latency is truly
 one way. Target: adapter under 1.5x the bare transport. The same adapter path on the in-memory
 LoopbackBus (`bus.views_loopback_latency.*`, no transport at all) is the floor: what encoding,
-validation and the hand-over to asyncio cost by themselves.
+validation and the hand-over to asyncio cost by themselves, back to back. Paced like the Zenoh
+measure, one message after each 50 ms sleep (`bus.views_loopback_latency_paced.*`, beside bare
+Zenoh), the same code runs several times slower: in a process that was idle, its code and data
+are no longer in the caches.
 
 The cost of the secure mode: the same adapter measure with both peers on `tls/` endpoints, each
 presenting a certificate of a `lgr certs` deployment (mutual TLS), against the adapter on plain
@@ -46,6 +49,8 @@ from tests.conftest import free_port  # noqa: E402
 
 ACK = "bench/ack"
 ROUNDS = 40
+PAUSE_S = 0.05
+"""The sleep before each measured message (the frames of a robot come tens of ms apart)."""
 
 RECEIVER = """
 import asyncio, struct, sys, time, zenoh, json
@@ -118,7 +123,7 @@ async def measure(mode: str, message: ViewsMessage, payload: bytes, tls: dict[st
                 pass
         samples = []
         for _ in range(ROUNDS):
-            await asyncio.sleep(0.05)
+            await asyncio.sleep(PAUSE_S)
             t0 = time.monotonic()
             if mode == "adapter":
                 bus.publish(key, message)  # includes encoding the message into its frame
@@ -135,15 +140,18 @@ async def measure(mode: str, message: ViewsMessage, payload: bytes, tls: dict[st
         bus.close()
 
 
-async def loopback(message: ViewsMessage) -> list[float]:
+async def loopback(message: ViewsMessage, pause_s: float = 0.0) -> list[float]:
     """The same adapter path (encode, publish, validate, hand to a consumer) on the in-memory
-    LoopbackBus: no transport at all, the floor of what the adapter itself costs."""
+    LoopbackBus: no transport at all, the floor of what the adapter itself costs. `pause_s`:
+    sleep before each message, as the Zenoh measure does (0: back to back)."""
     network = Loopback()
     sender, receiver = LoopbackBus(network), LoopbackBus(network)
     sub = receiver.subscribe(keys.views(), ViewsMessage)
     key = keys.views("robot0")
     samples = []
     for _ in range(ROUNDS):
+        if pause_s:
+            await asyncio.sleep(pause_s)
         t0 = time.monotonic()
         sender.publish(key, message)
         await sub.get()
@@ -190,6 +198,10 @@ async def main() -> None:
                  statistics.median(bare), bytes=len(payload))
             emit(f"bus.views_loopback_latency.{kind}", statistics.median(await loopback(message)), "ms",
                  "the adapter over Zenoh", statistics.median(adapter), bytes=len(payload))
+            # The same floor paced like the Zenoh measure (a message after each 50 ms sleep): what
+            # the adapter's own code costs in a process that was idle, beside bare Zenoh's latency.
+            emit(f"bus.views_loopback_latency_paced.{kind}", statistics.median(await loopback(message, PAUSE_S)),
+                 "ms", "bare zenoh put/callback", statistics.median(bare), bytes=len(payload))
             plain, secure = [], []
             for _ in range(3):  # alternate, so that a noisy spell of the machine hits both
                 plain_run = await measure("adapter", message, payload, shm=False)
