@@ -37,9 +37,9 @@ redis: $(STAMP)
 demo: $(STAMP)
 	$(PY) scripts/demo.py
 
-# Two pytest workers, one test file each at a time (module fixtures are built once): most tests
-# wait on subprocesses and sockets, so two overlap well even on two cores.
-TEST_JOBS ?= 2
+# TEST_JOBS=2: two pytest workers, one test file each at a time (module fixtures built once);
+# about half the time, but see the README for the race it can expose. Default: one process.
+TEST_JOBS ?= 0
 
 test: $(STAMP) redis
 	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadfile
