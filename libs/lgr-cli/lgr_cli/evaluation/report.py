@@ -146,6 +146,15 @@ def _fmt_diff(cell: dict | None) -> str:
     return f"{cell['diff']:+.3f} [{low:+.3f}, {high:+.3f}]{relative}"
 
 
+def _difference_table(title: str, intro: str, head: str, names: list[str], cells: dict[str, dict[str, dict]],
+                      houses: list[str]) -> list[str]:
+    """A markdown table of paired differences: one row per name, one column per house."""
+    lines = [f"## {title}", "", intro, "", f"| {head} | " + " | ".join(houses) + " |", "|---|" + "---|" * len(houses)]
+    for name in names:
+        lines.append(f"| {name} | " + " | ".join(_fmt_diff(cells.get(h, {}).get(name)) for h in houses) + " |")
+    return lines + [""]
+
+
 def summary_markdown(summary: dict[str, dict[str, dict]], meta: dict,
                      versus: dict[str, dict[str, dict]] | None = None, near: dict[str, dict] | None = None,
                      compare: dict[str, dict[str, dict]] | None = None) -> str:
@@ -162,19 +171,14 @@ def summary_markdown(summary: dict[str, dict[str, dict]], meta: dict,
             lines.append(f"| {policy} | " + " | ".join(_fmt(summary[h].get(policy), key) for h in houses) + " |")
         lines.append("")
     if versus:
-        lines += [f"## SPL − {BASELINE}, paired", "",
-                  "Mean difference over the episodes both ran [95% paired bootstrap CI] (relative SPL gain).", "",
-                  "| policy | " + " | ".join(houses) + " |", "|---|" + "---|" * len(houses)]
-        for policy in [p for p in policies if p != BASELINE]:
-            lines.append(f"| {policy} | " + " | ".join(_fmt_diff(versus.get(h, {}).get(policy)) for h in houses) + " |")
-        lines.append("")
+        lines += _difference_table(
+            f"SPL − {BASELINE}, paired",
+            "Mean difference over the episodes both ran [95% paired bootstrap CI] (relative SPL gain).",
+            "policy", [p for p in policies if p != BASELINE], versus, houses)
     if compare:
-        names = list(dict.fromkeys(n for cells in compare.values() for n in cells))
-        lines += ["## SPL, paired comparisons (`--compare`)", "",
-                  "Mean difference A − B over the episodes both ran [95% paired bootstrap CI] (relative).", "",
-                  "| A − B | " + " | ".join(houses) + " |", "|---|" + "---|" * len(houses)]
-        for name in names:
-            lines.append(f"| {name} | " + " | ".join(_fmt_diff(compare.get(h, {}).get(name)) for h in houses) + " |")
-        lines.append("")
+        lines += _difference_table(
+            "SPL, paired comparisons (`--compare`)",
+            "Mean difference A − B over the episodes both ran [95% paired bootstrap CI] (relative).",
+            "A − B", list(dict.fromkeys(n for cells in compare.values() for n in cells)), compare, houses)
     lines += near_markdown(near or {})
     return "\n".join(lines)
