@@ -15,7 +15,7 @@ from lgr_common.logs import log_context
 from lgr_common.messages import NavigateCommand, NavigateResult
 from lgr_common.service import ServiceContext
 
-from lgr_navigator.adapters import MapFeed, BusMapper, BusMemory, BusSimulator
+from lgr_navigator.adapters import BusMapper, BusMemory, BusSimulator, MapFeed
 from lgr_navigator.episode import run_episode
 from lgr_navigator.settings import NavigatorSettings
 
@@ -42,7 +42,7 @@ async def main(ctx: ServiceContext[NavigatorSettings]) -> None:
             with log_context(robot=robot):
                 sim = BusSimulator(ctx.bus, robot, settings.navigator_command_timeout_s)
                 mapper = BusMapper(ctx.bus, feed, robot, settings.navigator_map_timeout_s,
-                                     settings.navigator_snapshot_poll_s, settings.navigator_command_timeout_s)
+                                   settings.navigator_snapshot_poll_s, settings.navigator_command_timeout_s)
                 memory = BusMemory(ctx.bus, robot, settings.navigator_command_timeout_s)
                 result = await run_episode(command, sim, mapper, config, memory=memory)
         finally:
