@@ -28,7 +28,13 @@ def evaluate(out, mode: str, env: dict[str, str], jobs: int = 1) -> dict:
     assert run.returncode == 0, run.stderr[-3000:]
     assert "| lgr-fused |" in run.stdout  # the table
     assert "lgr eval: 100%" in run.stderr  # the progress bar
+    (out / "stderr.log").write_text(run.stderr)
     return json.loads((out / "results.json").read_text())
+
+
+def retried(out) -> list[str]:
+    """The evaluator's lines about episodes it ran again (a lost service: a timeout under load)."""
+    return [line for line in (out / "stderr.log").read_text().splitlines() if "lost a service" in line]
 
 
 def metrics(results: dict) -> list[dict]:
@@ -44,7 +50,7 @@ def test_inprocess_and_services_give_identical_metrics(tmp_path, local_stack_env
         services = evaluate(tmp_path / "services", "services", env, jobs=2)
     assert len(inprocess["episodes"]) == 4
     assert all(e["error"] is None for e in inprocess["episodes"] + services["episodes"])
-    assert metrics(services) == metrics(inprocess)
+    assert metrics(services) == metrics(inprocess), retried(tmp_path / "services")
     # The ground-truth measure is in-process only: set there, None over the services.
     assert all(e["left_near"] is not None for e in inprocess["episodes"])
     assert all(e[f] is None for e in services["episodes"] for f in NEAR_FIELDS)

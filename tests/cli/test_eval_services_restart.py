@@ -1,6 +1,6 @@
 """`--mode services` loses no episode when the simulator service dies: `lgr up` restarts it and
-the evaluator runs the episode it was in again from its reset, to the metrics of an in-process
-run of the same episodes."""
+the evaluator runs the episode it was in again from its reset, and every episode, that one
+included, has the metrics of an in-process run of the same episodes."""
 
 from __future__ import annotations
 
@@ -72,10 +72,6 @@ def test_a_simulator_killed_mid_run_is_restarted_and_its_episode_run_again(tmp_p
     assert "lost a service" in stderr
     assert "simulator" in (tmp_path / "services.log").read_text().split("restart #1")[0].splitlines()[-1]
     assert not [e for e in metrics(out) if e["error"]]
-    assert [e["episode"] for e in metrics(out)] == [e["episode"] for e in metrics(tmp_path / "inprocess")]
-    # Known limitation (see the navigator README, "Long runs"): the episode that was run again
-    # completes, but its metrics do not always equal an undisturbed run's; every other episode's do.
-    retried = set(re.findall(r"episode (\S+)-nearest lost a service", stderr))
-    assert retried
-    same = [e for e in metrics(out) if e["episode"] not in retried]
-    assert same == [e for e in metrics(tmp_path / "inprocess") if e["episode"] not in retried]
+    assert re.findall(r"episode (\S+)-nearest lost a service", stderr)
+    # The episode run again has the metrics of an undisturbed run, like every other.
+    assert metrics(out) == metrics(tmp_path / "inprocess")

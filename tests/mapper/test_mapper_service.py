@@ -68,6 +68,11 @@ def _viewpoint(vp: int, x: float, z: float, robot: str = "robot0", episode: str 
     return views, detections_message(views, {1: [("toilet", (3.0, 0.4, 5.5))]})
 
 
+def _publish(bus: Bus, views, detections, robot: str = "robot0") -> None:
+    bus.publish(keys.views(robot), views)
+    bus.publish(keys.detections(robot), detections)
+
+
 async def _start_episode(bus: Bus, robot: str = "robot0", episode: str = "e1") -> MapState:
     feedback = FrontierFeedback(episode_id=episode, target="toilet")
     return await bus.query(keys.mapper("feedback", robot), feedback, MapState, timeout_s=5.0)
@@ -116,9 +121,7 @@ async def test_feedback_snapshots_and_a_new_episode(mesh):
         async with running(mesh, fake) as (service, bus, counters):
             maps = bus.subscribe(keys.map_state("robot0"), MapState, latest=False)
             await _start_episode(bus)
-            for message in _viewpoint(0, 3.0, 2.0):
-                bus.publish(keys.views("robot0") if message.__class__.__name__ == "ViewsMessage"
-                            else keys.detections("robot0"), message)
+            _publish(bus, *_viewpoint(0, 3.0, 2.0))
             published = await next_map(maps)
             snapshot = await bus.query(keys.mapper("snapshot", "robot0"), SnapshotQuery(episode_id="e1"), MapState)
             assert wire.encode(snapshot) == wire.encode(published)
@@ -132,6 +135,17 @@ async def test_feedback_snapshots_and_a_new_episode(mesh):
                 await bus.query(keys.mapper("snapshot", "robot0"), SnapshotQuery(episode_id="nope"), MapState)
             fresh = await _start_episode(bus, episode="e2")  # a new episode id starts a new map
             assert fresh.episode_id == "e2" and fresh.frontiers == [] and fresh.ranker_calls == 0
+            # A second run of e1 (the evaluator's retry, same id): its target feedback starts an
+            # empty map, and the run's viewpoint 0 is integrated, not dropped as a repeat.
+            await _start_episode(bus, episode="e1")
+            _publish(bus, *_viewpoint(0, 3.0, 2.0))
+            await next_map(maps)  # e2 published nothing; this is e1's
+            again = await _start_episode(bus, episode="e1")
+            assert again.episode_id == "e1" and again.grid_info.rows == 0 and again.ranker_calls == 0
+            _publish(bus, *_viewpoint(0, 3.0, 2.0))
+            rerun = await next_map(maps)
+            assert wire.encode(rerun) == wire.encode(published)  # the same viewpoint, the same map
+            assert counters.snapshot().get("views_duplicate", 0) == 0
 
 
 async def test_each_robot_has_its_own_map(mesh):
@@ -140,9 +154,7 @@ async def test_each_robot_has_its_own_map(mesh):
             maps = {r: bus.subscribe(keys.map_state(r), MapState, latest=False) for r in ("r1", "r2")}
             for robot, (x, z) in (("r1", (3.0, 2.0)), ("r2", (1.0, 1.0))):
                 await _start_episode(bus, robot=robot, episode=f"{robot}-e")
-                views, detections = _viewpoint(0, x, z, robot=robot, episode=f"{robot}-e")
-                bus.publish(keys.views(robot), views)
-                bus.publish(keys.detections(robot), detections)
+                _publish(bus, *_viewpoint(0, x, z, robot=robot, episode=f"{robot}-e"), robot=robot)
             one, two = await next_map(maps["r1"]), await next_map(maps["r2"])
     assert (one.robot_id, two.robot_id) == ("r1", "r2")
     assert (one.pose.x, two.pose.x) == (3.0, 1.0)

@@ -53,9 +53,7 @@ async def test_map_after_waits_for_the_viewpoint_on_the_feed(mesh) -> None:
         task = asyncio.ensure_future(feed.run())
         mapper = BusMapper(navigator, feed, "r1", timeout_s=10, poll_s=5)
         # The answer to the target feedback, before any viewpoint: it covers none.
-        fresh = map_state(room(), POSE, viewpoint=0, episode_id="ep")
-        fresh = fresh.model_copy(update={"grid_info": fresh.grid_info.model_copy(update={"rows": 0, "cols": 0})})
-        feed.offer("r1", fresh)
+        feed.offer("r1", without_grid(map_state(room(), POSE, viewpoint=0, episode_id="ep")))
         first = asyncio.ensure_future(mapper.map_after("ep", 0))
         waiting = asyncio.ensure_future(mapper.map_after("ep", 1))
         await asyncio.sleep(0.3)
@@ -121,6 +119,37 @@ async def test_simulator_and_feedback_queries_reach_the_robots_keys(mesh) -> Non
         state = await answered(lambda: mapper.feedback(FrontierFeedback(episode_id="ep", unreachable=[4])))
         assert state.unreachable == [4]
         assert set(seen) == {"lgr/r7/sim/capture", "lgr/r7/mapper/feedback"}
+    finally:
+        navigator.close()
+        world.close()
+
+
+def without_grid(state: MapState) -> MapState:
+    """The map of a run that has integrated no viewpoint yet (the answer to its target feedback)."""
+    return state.model_copy(update={"grid_info": state.grid_info.model_copy(update={"rows": 0, "cols": 0})})
+
+
+async def test_a_runs_target_feedback_replaces_the_map_of_an_earlier_run_of_the_episode(mesh) -> None:
+    """The evaluator's retry runs an episode again under its id: the answer to the retry's target
+    feedback (its fresh map) replaces the lost attempt's, which must not pass for the retry's
+    viewpoint 0; a later feedback of the same run keeps the newer map."""
+    navigator, world = await peers(mesh)
+
+    async def feedback(message: FrontierFeedback, key: str) -> MapState:
+        return without_grid(map_state(room(), POSE, viewpoint=0, episode_id=message.episode_id))
+
+    try:
+        world.queryable(keys.mapper("feedback"), FrontierFeedback, feedback)
+        feed = MapFeed(navigator)
+        feed.offer("r1", map_state(room(), POSE, viewpoint=3, episode_id="ep"))  # the lost attempt's
+        mapper = BusMapper(navigator, feed, "r1", timeout_s=0.6, poll_s=0.2, query_timeout_s=0.5)
+        assert (await mapper.map_after("ep", 0)).viewpoint == 3
+        await answered(lambda: mapper.feedback(FrontierFeedback(episode_id="ep", target="toilet")))
+        with pytest.raises(QueryTimeout):
+            await mapper.map_after("ep", 0)
+        feed.offer("r1", map_state(room(), POSE, viewpoint=1, episode_id="ep"))
+        await mapper.feedback(FrontierFeedback(episode_id="ep", unreachable=[2]))  # answers viewpoint 0
+        assert (await mapper.map_after("ep", 1)).viewpoint == 1
     finally:
         navigator.close()
         world.close()

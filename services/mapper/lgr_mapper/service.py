@@ -6,7 +6,11 @@ over HTTP, snapshots in Redis.
   (the in-process evaluation runs this very service, on a LoopbackBus).
 - Views wait for the detections of the same (episode, viewpoint), which may arrive before or
   after them; after `mapper_detections_timeout_s` they are integrated without (counted).
-- A new episode id (on views, pose, or a feedback that carries the target) starts a new map.
+- A new episode id (on views, pose, or a feedback that carries the target) starts a new map, and
+  so does a target feedback for the episode when the map already holds a viewpoint: the
+  navigator sends it once, at the start of every run, so an episode run again under the same id
+  (`lgr eval --mode services` after a lost service) starts from an empty map, never from the
+  lost attempt's.
 - With `LGR_REDIS_URL`, the robot's whole core is saved after its worker has drained its queue
   (so after every viewpoint at the latest) and loaded again the first time a restarted mapper
   hears of the robot: the episode resumes with the same grid and scores.
@@ -139,18 +143,22 @@ class RobotMapper:
             feedback = item.feedback
             if (self.core is None or self.core.episode_id != feedback.episode_id) and feedback.target is None:
                 raise EpisodeError(f"no map of episode {feedback.episode_id!r} for robot {self.robot_id!r}")
-            core = self._core_for(feedback.episode_id)
+            core = self._core_for(feedback.episode_id, run_starts=feedback.target is not None)
             state = core.feedback(feedback)
             if feedback.site is not None and core.viewpoints == 0:
                 state = await self.service.seed(core)
             item.answer.set_result(state)
         self._dirty = True
 
-    def _core_for(self, episode_id: str) -> MapperCore:
-        if self.core is None or self.core.episode_id != episode_id:
-            self.core = MapperCore(self.service.config, self.robot_id, episode_id)
-            self.service.counters.inc("episodes")
-            log.info("new map for robot %s, episode %s", self.robot_id, episode_id)
+    def _core_for(self, episode_id: str, run_starts: bool = False) -> MapperCore:
+        """The map of `episode_id`: a new one for a new id, or when a run of the episode starts
+        (`run_starts`: its target feedback) and the map already holds a viewpoint."""
+        core = self.core
+        if core is not None and core.episode_id == episode_id and not (run_starts and core.viewpoints):
+            return core
+        self.core = MapperCore(self.service.config, self.robot_id, episode_id)
+        self.service.counters.inc("episodes")
+        log.info("new map for robot %s, episode %s", self.robot_id, episode_id)
         return self.core
 
     # -- pairing views with detections ----------------------------------------------------------

@@ -65,10 +65,13 @@ class MapFeed:
                 self._latest[keys.robot_of(received.key)] = received.message
                 self._changed.notify_all()
 
-    def offer(self, robot: str, state: MapState) -> None:
-        """A map state obtained another way (snapshot, feedback answer); kept if newer."""
+    def offer(self, robot: str, state: MapState, run_starts: bool = False) -> None:
+        """A map state obtained another way (snapshot, feedback answer); kept if newer, or always
+        when `run_starts` (the answer to a run's target feedback: the run's own map, which
+        replaces the map of an earlier run of the same episode id, a retry's lost attempt)."""
         current = self._latest.get(robot)
-        if current is None or current.episode_id != state.episode_id or state.viewpoint >= current.viewpoint:
+        if (run_starts or current is None or current.episode_id != state.episode_id
+                or state.viewpoint >= current.viewpoint):
             self._latest[robot] = state
 
     async def wait(self, robot: str, episode_id: str, viewpoint: int, timeout_s: float) -> MapState | None:
@@ -108,7 +111,7 @@ class BusMapper:
 
     async def feedback(self, feedback: FrontierFeedback) -> MapState:
         state = await self.bus.query(keys.mapper("feedback", self.robot), feedback, MapState, self.query_timeout_s)
-        self.feed.offer(self.robot, state)
+        self.feed.offer(self.robot, state, run_starts=feedback.target is not None)
         return state
 
 

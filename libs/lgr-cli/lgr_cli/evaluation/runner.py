@@ -139,12 +139,9 @@ async def run_task_retrying(backend: Backend, task: EpisodeTask, attempts: int =
             return record
         log.warning("episode %s lost a service (%s); running it again from its reset (%d of %d started)",
                     task.episode_id, lost, started, attempts)
+        # Same id, fresh state: the retry's reset reloads the simulator's episode, and its target
+        # feedback starts a new map in the mapper and in the navigator's feed.
         await asyncio.sleep(pause_s)
-        if reset_ok:
-            # The mapper keeps the map of an episode id it knows (a new id starts a new map): a reset
-            # under another id, whose pose it sees first, makes the retry start from an empty map.
-            await backend.reset(ResetCommand(episode_id=f"{task.episode_id}~lost{started}", house=task.house,
-                                             start=task.spec.start, target=task.spec.target_type))
 
 
 async def _run_once(backend: Backend, task: EpisodeTask) -> tuple[EpisodeRecord, str | None, bool]:
