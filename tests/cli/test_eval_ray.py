@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import shutil
 import signal
 import subprocess
@@ -39,7 +40,10 @@ documented fallback), so a worker starts without a language model: the executor 
 
 @pytest.fixture(scope="module")
 def env() -> dict[str, str]:
-    values = {**FAST, "LGR_RANKER_BASE_URL": f"http://127.0.0.1:{free_port()}"}
+    # The cluster and the evaluator share a token (Ray's token authentication: the default since
+    # Ray 2.61, asked for explicitly so that every Ray the pin admits runs the same way).
+    values = {**FAST, "LGR_RANKER_BASE_URL": f"http://127.0.0.1:{free_port()}",
+              "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32)}
     saved = {k: os.environ.get(k) for k in values}
     os.environ.update(values)
     yield dict(os.environ)
