@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 export HF_HUB_OFFLINE := 1
 export TRANSFORMERS_OFFLINE := 1
 
-.PHONY: venv redis demo test bench clean
+.PHONY: venv redis chromium demo test bench clean
 
 venv: $(STAMP)
 
@@ -34,6 +34,16 @@ redis: $(STAMP)
 	fi
 	@$(PY) -m lgr_common.redis_server >/dev/null || echo "make: the tests and benchmarks that need Redis will fail"
 
+# Chromium for the test that screenshots the Rerun web viewer (it skips without one): PATH's, else,
+# as root, Debian's.
+chromium:
+	@if ! command -v chromium >/dev/null && ! command -v chromium-browser >/dev/null && \
+	  ! command -v google-chrome >/dev/null && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  echo "make: no chromium here: installing Debian's with apt"; \
+	  DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium </dev/null >/dev/null; \
+	fi
+
 demo: $(STAMP)
 	$(PY) scripts/demo.py
 
@@ -41,7 +51,7 @@ demo: $(STAMP)
 # about half the time, but see the README for the race it can expose. Default: one process.
 TEST_JOBS ?= 0
 
-test: $(STAMP) redis
+test: $(STAMP) redis chromium
 	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadfile
 
 bench: $(STAMP) redis
