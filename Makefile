@@ -48,7 +48,7 @@ demo: $(STAMP)
 	$(PY) scripts/demo.py
 
 # TEST_JOBS=2: two pytest workers, one test file each at a time (module fixtures built once);
-# about half the time, but see the README for the race it can expose. Default: one process.
+# about half the time (README, "Tests and benchmarks"). Default: one process.
 TEST_JOBS ?= 0
 
 test: $(STAMP) redis chromium
