@@ -148,6 +148,23 @@ async def test_feedback_snapshots_and_a_new_episode(mesh):
             assert counters.snapshot().get("views_duplicate", 0) == 0
 
 
+async def test_a_run_does_not_take_the_detections_an_earlier_run_left_waiting(mesh):
+    """Detections of a lost attempt whose views never came are not paired with the retry's views
+    of the same (episode, viewpoint): the retry's target feedback drops them."""
+    with FakeRanker() as fake:
+        async with running(mesh, fake, detections_timeout_s=0.3) as (service, bus, counters):
+            maps = bus.subscribe(keys.map_state("robot0"), MapState, latest=False)
+            await _start_episode(bus)
+            views, detections = _viewpoint(0, 3.0, 2.0)
+            bus.publish(keys.detections("robot0"), detections)  # the attempt's; its views are lost
+            await asyncio.sleep(0.3)
+            await _start_episode(bus)  # the retry
+            bus.publish(keys.views("robot0"), views)
+            state = await next_map(maps)
+    assert state.viewpoint == 0 and state.objects == []
+    assert counters.snapshot()["detections_missing"] == 1
+
+
 async def test_each_robot_has_its_own_map(mesh):
     with FakeRanker() as fake:
         async with running(mesh, fake) as (service, bus, counters):

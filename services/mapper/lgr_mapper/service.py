@@ -10,7 +10,7 @@ over HTTP, snapshots in Redis.
   so does a target feedback for the episode when the map already holds a viewpoint: the
   navigator sends it once, at the start of every run, so an episode run again under the same id
   (`lgr eval --mode services` after a lost service) starts from an empty map, never from the
-  lost attempt's.
+  lost attempt's; detections of that id still waiting for their views are dropped too.
 - With `LGR_REDIS_URL`, the robot's whole core is saved after its worker has drained its queue
   (so after every viewpoint at the latest) and loaded again the first time a restarted mapper
   hears of the robot: the episode resumes with the same grid and scores.
@@ -143,6 +143,9 @@ class RobotMapper:
             feedback = item.feedback
             if (self.core is None or self.core.episode_id != feedback.episode_id) and feedback.target is None:
                 raise EpisodeError(f"no map of episode {feedback.episode_id!r} for robot {self.robot_id!r}")
+            if feedback.target is not None:  # a run begins: nothing of an earlier run of this id
+                for key in [key for key in self._early if key[0] == feedback.episode_id]:
+                    del self._early[key]
             core = self._core_for(feedback.episode_id, run_starts=feedback.target is not None)
             state = core.feedback(feedback)
             if feedback.site is not None and core.viewpoints == 0:
