@@ -30,7 +30,8 @@ redis: $(STAMP)
 	@if ! $(PY) -m lgr_common.redis_server >/dev/null 2>&1 && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
 	  echo "make: no redis-server >= 6.2 here: installing Debian's with apt"; \
 	  DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
-	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq redis-server </dev/null >/dev/null; \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq redis-server </dev/null >/dev/null || \
+	  echo "make: apt could not install redis-server"; \
 	fi
 	@$(PY) -m lgr_common.redis_server >/dev/null || echo "make: the tests and benchmarks that need Redis will fail"
 
@@ -41,7 +42,8 @@ chromium:
 	  ! command -v google-chrome >/dev/null && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
 	  echo "make: no chromium here: installing Debian's with apt"; \
 	  DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
-	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium </dev/null >/dev/null; \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium </dev/null >/dev/null || \
+	  echo "make: apt could not install chromium: the Rerun web-viewer test will skip"; \
 	fi
 
 demo: $(STAMP)

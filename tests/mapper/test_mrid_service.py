@@ -92,6 +92,7 @@ async def test_a_site_episode_starts_from_the_map_another_robot_made_over_zenoh(
                                     timeout_s=5.0)
             free = int((start.grid.to_numpy() == CellState.FREE).sum())
             assert start.viewpoint == 0 and free > 1000  # known before robot2's first viewpoint
+            assert start.viewpoints == 0  # ...and so the navigator waits for that viewpoint's map
             alone = await bus.query(keys.mapper("feedback", "robot3"),
                                     FrontierFeedback(episode_id="e3", target="sofa"), MapState, timeout_s=5.0)
             assert alone.grid_info.rows == 0  # no site: an empty grid, as ever

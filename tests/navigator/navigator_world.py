@@ -48,9 +48,11 @@ def target(label: str, x: float, z: float, count: int = 3) -> ObjectInstance:
 def map_state(grid: np.ndarray, pose: RobotPose, *, viewpoint: int = 0, frontiers: list[Frontier] = (),
               objects: list[ObjectInstance] = (), ranking: ViewpointRanking | None = None,
               episode_id: str = "ep", unreachable: list[int] = ()) -> MapState:
+    """A map that has integrated viewpoints 0 to `viewpoint`."""
     rows, cols = grid.shape
     frame = GridFrame(0.0, 0.0, RES, rows, cols)
-    return MapState(robot_id="robot0", episode_id=episode_id, viewpoint=viewpoint, pose=pose, grid_info=frame.info(),
+    return MapState(robot_id="robot0", episode_id=episode_id, viewpoint=viewpoint, viewpoints=viewpoint + 1,
+                    pose=pose, grid_info=frame.info(),
                     grid=EncodedArray.from_numpy(grid), frontiers=list(frontiers), objects=list(objects),
                     ranking=ranking, unreachable=list(unreachable), ranker_calls=viewpoint + 1)
 

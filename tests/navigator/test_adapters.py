@@ -53,7 +53,7 @@ async def test_map_after_waits_for_the_viewpoint_on_the_feed(mesh) -> None:
         task = asyncio.ensure_future(feed.run())
         mapper = BusMapper(navigator, feed, "r1", timeout_s=10, poll_s=5)
         # The answer to the target feedback, before any viewpoint: it covers none.
-        feed.offer("r1", without_grid(map_state(room(), POSE, viewpoint=0, episode_id="ep")))
+        feed.offer("r1", before_any_viewpoint(map_state(room(), POSE, viewpoint=0, episode_id="ep")))
         first = asyncio.ensure_future(mapper.map_after("ep", 0))
         waiting = asyncio.ensure_future(mapper.map_after("ep", 1))
         await asyncio.sleep(0.3)
@@ -124,19 +124,25 @@ async def test_simulator_and_feedback_queries_reach_the_robots_keys(mesh) -> Non
         world.close()
 
 
-def without_grid(state: MapState) -> MapState:
-    """The map of a run that has integrated no viewpoint yet (the answer to its target feedback)."""
-    return state.model_copy(update={"grid_info": state.grid_info.model_copy(update={"rows": 0, "cols": 0})})
+def before_any_viewpoint(state: MapState, site_map: bool = False) -> MapState:
+    """The map of a run that has integrated no viewpoint yet (the answer to its target feedback):
+    no grid, or a site map's grid (MRID)."""
+    update = {"viewpoints": 0}
+    if not site_map:
+        update["grid_info"] = state.grid_info.model_copy(update={"rows": 0, "cols": 0})
+    return state.model_copy(update=update)
 
 
 async def test_a_runs_target_feedback_replaces_the_map_of_an_earlier_run_of_the_episode(mesh) -> None:
     """The evaluator's retry runs an episode again under its id: the answer to the retry's target
     feedback (its fresh map) replaces the lost attempt's, which must not pass for the retry's
-    viewpoint 0; a later feedback of the same run keeps the newer map."""
+    viewpoint 0, and neither does the fresh map, even with a site map's grid; a later feedback of
+    the same run keeps the newer map."""
     navigator, world = await peers(mesh)
 
     async def feedback(message: FrontierFeedback, key: str) -> MapState:
-        return without_grid(map_state(room(), POSE, viewpoint=0, episode_id=message.episode_id))
+        # A site episode's (MRID): the grid of the site's map, no viewpoint of this run in it.
+        return before_any_viewpoint(map_state(room(), POSE, viewpoint=0, episode_id=message.episode_id), site_map=True)
 
     try:
         world.queryable(keys.mapper("feedback"), FrontierFeedback, feedback)

@@ -93,6 +93,11 @@ class MapperCore:
         self.seeded_cells = 0
         """Known cells of the site map this episode started from (0: an empty grid)."""
 
+    @property
+    def blank(self) -> bool:
+        """Nothing observed yet: no viewpoint, bumper contact or site map (the grid has no frame)."""
+        return self.occupancy.frame is None
+
     # -- the site map ------------------------------------------------------------------------------
     def seed_map(self, frame: GridFrame, logodds: np.ndarray) -> None:
         """Start from a prior occupancy (MRID's site map: `frame` at this map's resolution, its
@@ -322,7 +327,8 @@ class MapperCore:
         info = frame.info() if frame is not None else GridInfo(origin_x=0.0, origin_z=0.0,
                                                                resolution_m=self.config.resolution_m, rows=0, cols=0)
         self._state = MapState(
-            robot_id=self.robot_id, episode_id=self.episode_id, viewpoint=self.last_viewpoint or 0, pose=self.pose,
+            robot_id=self.robot_id, episode_id=self.episode_id, viewpoint=self.last_viewpoint or 0,
+            viewpoints=self.viewpoints, pose=self.pose,
             grid_info=info, grid=EncodedArray.from_numpy(self.occupancy.states()),
             score_map=EncodedArray.from_numpy(self.score_map.fused()), frontiers=frontiers,
             objects=self.objects.instances(), ranking=self.ranking, unreachable=list(self.frontiers.unreachable),

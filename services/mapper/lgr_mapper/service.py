@@ -7,7 +7,7 @@ over HTTP, snapshots in Redis.
 - Views wait for the detections of the same (episode, viewpoint), which may arrive before or
   after them; after `mapper_detections_timeout_s` they are integrated without (counted).
 - A new episode id (on views, pose, or a feedback that carries the target) starts a new map, and
-  so does a target feedback for the episode when the map already holds a viewpoint: the
+  so does a target feedback for the episode when the map is not blank (`MapperCore.blank`): the
   navigator sends it once, at the start of every run, so an episode run again under the same id
   (`lgr eval --mode services` after a lost service) starts from an empty map, never from the
   lost attempt's; detections of that id still waiting for their views are dropped too.
@@ -155,9 +155,9 @@ class RobotMapper:
 
     def _core_for(self, episode_id: str, run_starts: bool = False) -> MapperCore:
         """The map of `episode_id`: a new one for a new id, or when a run of the episode starts
-        (`run_starts`: its target feedback) and the map already holds a viewpoint."""
+        (`run_starts`: its target feedback) and the map is not blank (an earlier run's)."""
         core = self.core
-        if core is not None and core.episode_id == episode_id and not (run_starts and core.viewpoints):
+        if core is not None and core.episode_id == episode_id and (core.blank or not run_starts):
             return core
         self.core = MapperCore(self.service.config, self.robot_id, episode_id)
         self.service.counters.inc("episodes")

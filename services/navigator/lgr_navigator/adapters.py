@@ -45,10 +45,10 @@ class BusSimulator:
 
 def _covers(state: MapState | None, episode_id: str, viewpoint: int) -> bool:
     """Whether `state` has integrated `viewpoint` of `episode_id`. `MapState.viewpoint` is the
-    last integrated index, and 0 also before any: a map that has integrated a viewpoint has a
-    grid, the map of a fresh episode (the answer to the target feedback) has none."""
-    return (state is not None and state.episode_id == episode_id and state.viewpoint >= viewpoint
-            and state.grid_info.rows > 0)
+    last integrated index, and 0 also before any: the map of a run that has integrated none (the
+    answer to its target feedback, which may hold a site map's grid) has `viewpoints == 0`."""
+    return (state is not None and state.episode_id == episode_id and state.viewpoints > 0
+            and state.viewpoint >= viewpoint)
 
 
 class MapFeed:

@@ -478,8 +478,8 @@ class StackRobot:
         await self.stack.begin(self.robot_id, command)
         core = self.core
         if core is not None and core.episode_id == command.episode_id:
-            # The services know an episode by its id: the mapper would go on with the map it holds
-            # and the navigator take that map for this run's. A second run needs an id of its own.
+            # Every random draw of the services (policy, detector noise) is keyed by the id: a
+            # second run under it would repeat the first one's draws, not be a run of its own.
             raise ValueError(f"episode {command.episode_id!r} already ran on robot {self.robot_id}: "
                              "each run of an episode needs an id of its own (EpisodeTask.run)")
         result = await self._robot.reset(command)

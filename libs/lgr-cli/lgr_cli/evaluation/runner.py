@@ -62,8 +62,8 @@ class EpisodeTask:
 
     @property
     def episode_id(self) -> str:
-        # One id per (episode, policy, run): a new id is what starts a new map in the mapper (and
-        # what the navigator waits for a map of).
+        # One id per (episode, policy, run): the services key the episode's map and random draws
+        # by it (a retry after a lost service keeps it, and its target feedback starts a new map).
         return f"{self.spec.episode_id}-{self.policy}{self.run}"
 
 

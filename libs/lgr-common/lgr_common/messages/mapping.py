@@ -82,7 +82,10 @@ class MapState(Message):
     robot_id: str
     episode_id: str
     viewpoint: Annotated[int, Field(ge=0)]
-    """Viewpoints integrated so far, minus one (-> the last integrated viewpoint index)."""
+    """The index of the last integrated viewpoint (0 also before any: see `viewpoints`)."""
+    viewpoints: Annotated[int, Field(ge=0)] = 0
+    """Viewpoints integrated in this map: 0 before the first, even where a site map (MRID) already
+    fills the grid. A mapper that restarted without its snapshot counts those since."""
     pose: RobotPose
     grid_info: GridInfo
     grid: EncodedArray
@@ -116,7 +119,8 @@ class FrontierFeedback(Message):
     pose: RobotPose | None = None
     target: Annotated[str, Field(min_length=1, max_length=100)] | None = None
     """The episode's target ("toilet"): the navigator sends it once, before the first capture,
-    so the mapper can ask the ranker; a feedback with a target for a new episode starts its map."""
+    so the mapper can ask the ranker. A feedback with a target starts a run of the episode: a new
+    map for a new id, and for an id whose map already holds something (a run again)."""
     site: Annotated[str, Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_.:\-]+$")] | None = None
     """With the target: the site (house world frame) the episode runs in; the mapper then feeds
     this episode's detections and negative observations into the site's MRID memory. None: no
