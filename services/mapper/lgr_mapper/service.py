@@ -141,12 +141,13 @@ class RobotMapper:
                 counters.inc("bumps")
         else:
             feedback = item.feedback
-            if (self.core is None or self.core.episode_id != feedback.episode_id) and feedback.target is None:
+            run_starts = feedback.target is not None
+            if (self.core is None or self.core.episode_id != feedback.episode_id) and not run_starts:
                 raise EpisodeError(f"no map of episode {feedback.episode_id!r} for robot {self.robot_id!r}")
-            if feedback.target is not None:  # a run begins: nothing of an earlier run of this id
+            if run_starts:  # nothing of an earlier run of this id
                 for key in [key for key in self._early if key[0] == feedback.episode_id]:
                     del self._early[key]
-            core = self._core_for(feedback.episode_id, run_starts=feedback.target is not None)
+            core = self._core_for(feedback.episode_id, run_starts)
             state = core.feedback(feedback)
             if feedback.site is not None and core.viewpoints == 0:
                 state = await self.service.seed(core)
