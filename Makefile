@@ -4,8 +4,12 @@ VENV := .venv
 PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
 PACKAGES := libs/lgr-common libs/lgr-cli services/simulator services/perception services/mapper services/ranker services/navigator
-PYPROJECTS := $(addsuffix /pyproject.toml,$(PACKAGES)) requirements-dev.txt
+PYPROJECTS := $(addsuffix /pyproject.toml,$(PACKAGES))
+CORE := $(VENV)/.installed-core
 STAMP := $(VENV)/.installed
+# pip's own bytecode pass over every installed file (torch, transformers, ...) is most of an
+# install's time; Python compiles each module the first time it is imported instead.
+PIP_INSTALL := $(PIP) install -q --no-compile
 export HF_HUB_OFFLINE := 1
 export TRANSFORMERS_OFFLINE := 1
 
@@ -13,16 +17,19 @@ export TRANSFORMERS_OFFLINE := 1
 
 venv: $(STAMP)
 
-# torch is pinned and installed first: the CPU build of 2.13.0 lies on this machine's disk; any
-# other version pulls a multi-GB CUDA build.
-$(STAMP): $(PYPROJECTS) Makefile
+# Two steps: every package, editable (what `make demo` needs: about a minute on a fresh machine),
+# then what the tests and benchmarks add (the `llm` backend's model, Ray, Rerun, the benchmarks'
+# peers, pytest). Nothing is compiled. torch is pinned: the CPU build of 2.13.0 lies on this
+# machine's disk; any other version pulls a multi-GB CUDA build.
+$(CORE): $(PYPROJECTS) Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PIP) install -q --upgrade pip
-	$(PIP) install -q "torch==2.13.0"
-	$(PIP) install -q $(addprefix -e ,$(PACKAGES)) -r requirements-dev.txt
-	$(PIP) install -q -e "services/mapper[bench]" -e "services/navigator[bench]" -e "libs/lgr-cli[rerun,ray]"
-	CMAKE_ARGS="-DGGML_NATIVE=OFF -DGGML_AVX=ON -DGGML_AVX2=ON -DGGML_FMA=ON -DGGML_F16C=ON -DGGML_AVX512=OFF" $(PIP) install -q -e "services/ranker[llm]"
-	touch $(STAMP)
+	$(PIP_INSTALL) "torch==2.13.0" $(addprefix -e ,$(PACKAGES))
+	touch $@
+
+$(STAMP): $(CORE) requirements-dev.txt
+	$(PIP_INSTALL) -r requirements-dev.txt -e "services/ranker[llm]" -e "services/mapper[bench]" \
+	  -e "services/navigator[bench]" -e "libs/lgr-cli[rerun,ray]"
+	touch $@
 
 # $(call apt_install,PACKAGE,WHY): as root, with apt, Debian's PACKAGE (WHY says what is missing);
 # elsewhere nothing, and apt failing is said, never fatal.
@@ -45,7 +52,7 @@ chromium:
 	@command -v chromium >/dev/null || command -v chromium-browser >/dev/null || command -v google-chrome >/dev/null || \
 	  $(call apt_install,chromium,no chromium here: the Rerun web-viewer test would skip)
 
-demo: $(STAMP)
+demo: $(CORE)
 	$(PY) scripts/demo.py
 
 # TEST_JOBS=2: two pytest workers, one test file each at a time (module fixtures built once);

@@ -18,6 +18,8 @@
   that `cases` writes from the simulator's ground truth (see `houses` and `make_cases`).
 - `prompts`: calls, tokens sent and parse status per viewpoint of the `paper` and `compact`
   styles against the tests' canned OpenAI-compatible server (see `prompt_costs`).
+- `llm`: the `llm` backend's time per ranking on the house-view cases, Gemma on torch beside
+  llama-cpp-python where that is installed, and how often the two give the same answers.
 """
 
 from __future__ import annotations
@@ -289,56 +291,9 @@ def houses(path: Path = HOUSE_VIEWS) -> dict:
       not all views do; beside the expected rate of a random ranking. `unseen` is the same over
       the viewpoints where no view shows the target itself (only room knowledge can help there).
     """
-    from lgr_common.messages import RankRequest
-
     from lgr_ranker import Ranker, RankerSettings
 
-    data = json.loads(path.read_text())
-    rooms = data["room_categories"]
-
-    async def run() -> dict:
-        ranker = Ranker.from_settings(RankerSettings())
-        await ranker.warm_up()
-        correct = classified = hits = trials = unseen_hits = unseen_trials = 0
-        expected = unseen_expected = 0.0
-        truth: list[str] = []
-        calls = 0
-        try:
-            for viewpoint in data["viewpoints"]:
-                views = viewpoint["views"]
-                candidates = [{"id": f"v{k}", "heading_deg": v["heading_deg"], "objects": v["objects"]}
-                              for k, v in enumerate(views)]
-                for target, good in viewpoint["target_rooms"].items():
-                    right = [v["room"] in good for v in views]
-                    response = await ranker.rank(RankRequest.model_validate(
-                        {"target": target, "room_categories": rooms, "candidates": candidates}))
-                    calls += response.llm_calls
-                    if target == next(iter(viewpoint["target_rooms"])):  # rooms once per viewpoint
-                        for k, v in enumerate(views):
-                            if v["room_from"] == "objects" and v["objects"]:
-                                classified += 1
-                                correct += response.rooms[f"v{k}"] == v["room"]
-                                truth.append(v["room"])
-                    if not any(right) or all(right):
-                        continue
-                    hit = right[int(response.ranking[0][1:])]
-                    hits += hit
-                    trials += 1
-                    expected += sum(right) / len(right)
-                    if not any(target in v["objects"] for v in views):
-                        unseen_hits += hit
-                        unseen_trials += 1
-                        unseen_expected += sum(right) / len(right)
-        finally:
-            await ranker.close()
-        majority = max(truth.count(r) for r in set(truth)) / len(truth)
-        return {"backend": ranker.backend.name, "room_accuracy": correct / classified, "views": classified,
-                "majority_room": majority, "hit_rate": hits / trials, "rankings": trials,
-                "random": expected / trials, "unseen_hit_rate": unseen_hits / max(unseen_trials, 1),
-                "unseen_rankings": unseen_trials, "unseen_random": unseen_expected / max(unseen_trials, 1),
-                "llm_calls": calls}
-
-    result = asyncio.run(run())
+    result = asyncio.run(house_measures(Ranker.from_settings(RankerSettings()), path))
     emit("ranker_house_room_accuracy", result["room_accuracy"], "top-1", peer="most_frequent_room",
          peer_value=result["majority_room"], views=result["views"], backend=result["backend"])
     emit("ranker_house_hit_rate", result["hit_rate"], "top-1", peer="random_ranking", peer_value=result["random"],
@@ -346,6 +301,141 @@ def houses(path: Path = HOUSE_VIEWS) -> dict:
          unseen_random=round(result["unseen_random"], 4), unseen_rankings=result["unseen_rankings"],
          backend=result["backend"])
     return result
+
+
+async def house_measures(ranker, path: Path = HOUSE_VIEWS) -> dict:
+    """`houses`' measures of one ranker (warmed up and closed here)."""
+    return (await house_measures_of([ranker], path))[0]
+
+
+async def house_measures_of(rankers: list, path: Path = HOUSE_VIEWS) -> list[dict]:
+    """`houses`' measures of each ranker (warmed up and closed here), each request asked of every
+    ranker in turn (so a busy machine slows them alike), with every answer kept (`answers`: per
+    ranking its rooms and its order) and the mean time per ranking."""
+    from lgr_common.messages import RankRequest
+
+    data = json.loads(path.read_text())
+    rooms = data["room_categories"]
+    for ranker in rankers:
+        await ranker.warm_up()
+    tallies = [{"correct": 0, "hits": 0, "unseen_hits": 0, "calls": 0, "seconds": 0.0, "answers": []} for _ in rankers]
+    classified = trials = unseen_trials = 0
+    expected = unseen_expected = 0.0
+    truth: list[str] = []
+    try:
+        for viewpoint in data["viewpoints"]:
+            views = viewpoint["views"]
+            candidates = [{"id": f"v{k}", "heading_deg": v["heading_deg"], "objects": v["objects"]}
+                          for k, v in enumerate(views)]
+            for target, good in viewpoint["target_rooms"].items():
+                right = [v["room"] in good for v in views]
+                request = RankRequest.model_validate({"target": target, "room_categories": rooms,
+                                                      "candidates": candidates})
+                responses = []
+                for ranker, tally in zip(rankers, tallies):
+                    started = time.perf_counter()
+                    response = await ranker.rank(request)
+                    tally["seconds"] += time.perf_counter() - started
+                    tally["answers"].append((response.rooms, response.ranking))
+                    tally["calls"] += response.llm_calls
+                    responses.append(response)
+                first_target = target == next(iter(viewpoint["target_rooms"]))  # rooms once per viewpoint
+                if first_target:
+                    for k, v in enumerate(views):
+                        if v["room_from"] == "objects" and v["objects"]:
+                            classified += 1
+                            truth.append(v["room"])
+                            for response, tally in zip(responses, tallies):
+                                tally["correct"] += response.rooms[f"v{k}"] == v["room"]
+                if not any(right) or all(right):
+                    continue
+                unseen = not any(target in v["objects"] for v in views)
+                trials += 1
+                expected += sum(right) / len(right)
+                unseen_trials += unseen
+                unseen_expected += unseen * sum(right) / len(right)
+                for response, tally in zip(responses, tallies):
+                    hit = right[int(response.ranking[0][1:])]
+                    tally["hits"] += hit
+                    tally["unseen_hits"] += hit and unseen
+    finally:
+        for ranker in rankers:
+            await ranker.close()
+    majority = max(truth.count(r) for r in set(truth)) / len(truth)
+    return [{"backend": ranker.backend.name, "room_accuracy": t["correct"] / classified, "views": classified,
+             "majority_room": majority, "hit_rate": t["hits"] / trials, "rankings": trials,
+             "random": expected / trials, "unseen_hit_rate": t["unseen_hits"] / max(unseen_trials, 1),
+             "unseen_rankings": unseen_trials, "unseen_random": unseen_expected / max(unseen_trials, 1),
+             "llm_calls": t["calls"], "answers": t["answers"],
+             "ms_per_ranking": t["seconds"] * 1000.0 / len(t["answers"])} for ranker, t in zip(rankers, tallies)]
+
+
+class LlamaCppModel:
+    """The `llm` backend's model as it was before issue 30: the same GGUF file on
+    llama-cpp-python (a C++ build), behind `GemmaModel`'s two methods, so `RoomScorer` and
+    `LlmBackend` run unchanged on it. The peer of `llm`; used only when llama_cpp is installed."""
+
+    def __init__(self, path: Path, threads: int) -> None:
+        import llama_cpp
+
+        self.llama = llama_cpp.Llama(model_path=str(path), n_ctx=1024, n_batch=512, n_threads=threads,
+                                     n_threads_batch=threads, logits_all=False, seed=0, verbose=False)
+
+    def tokenize(self, text: str, bos: bool = True) -> list[int]:
+        return list(self.llama.tokenize(text.encode("utf-8"), add_bos=bos, special=False))
+
+    def run(self, tokens: list[int], prefix=None):
+        import torch
+
+        self.llama.reset()
+        self.llama.eval(tokens)  # llama.cpp's Python API keeps no prefix: the whole text again
+        logits = np.ctypeslib.as_array(self.llama._ctx.get_logits(), shape=(self.llama.n_vocab(),))
+        return torch.from_numpy(logits.copy()), None
+
+
+def llm(path: Path = HOUSE_VIEWS, threads: int = 2) -> None:
+    """The `llm` backend (Gemma 3 270M) on the house-view cases, per prompt style, from a cold
+    cache (every question asked once, as an evaluation's first episodes ask them):
+
+    - `ranker_llm_<style>_ms_per_ranking`: mean time per ranking of Gemma on torch (this
+      backend), beside the same backend on llama-cpp-python (its implementation before issue 30)
+      where llama_cpp is installed (`pip install llama-cpp-python`, a C++ build);
+    - `ranker_llm_<style>_same_rooms` and `_same_ranking`: the fidelity of the two, the share of
+      views given the same room and of rankings with the same order, and both room accuracies
+      and hit rates (`houses`' measures).
+    """
+    from lgr_ranker import Ranker, RankerConfig
+    from lgr_ranker.backends.llm import LlmBackend, LlmTexts, RoomScorer, model_path
+    from lgr_ranker.prompts import load_prompts
+
+    try:
+        import llama_cpp  # noqa: F401
+    except ImportError:
+        llama_cpp = None
+        log("bench_ranker llm: llama-cpp-python is not installed: no peer (the backend before issue 30)")
+    prompts = load_prompts()["paper"]
+    for style in ("compact", "paper"):
+        config = RankerConfig(backend="llm", prompt_style=style, cache_items=1, torch_threads=threads)
+        rankers = [Ranker.from_config(config)]
+        if llama_cpp is not None:
+            backend = LlmBackend(lambda: RoomScorer(LlamaCppModel(model_path(), threads)), LlmTexts.load(), prompts)
+            rankers.append(Ranker(backend, prompt_style=style))
+        ours, *rest = asyncio.run(house_measures_of(rankers, path))
+        peer = rest[0] if rest else None
+        extra = {"rankings": len(ours["answers"]), "threads": threads, "room_accuracy": round(ours["room_accuracy"], 4),
+                 "hit_rate": round(ours["hit_rate"], 4), "unseen_hit_rate": round(ours["unseen_hit_rate"], 4)}
+        if peer:
+            extra.update(peer_room_accuracy=round(peer["room_accuracy"], 4), peer_hit_rate=round(peer["hit_rate"], 4),
+                         peer_unseen_hit_rate=round(peer["unseen_hit_rate"], 4))
+        emit(f"ranker_llm_{style}_ms_per_ranking", ours["ms_per_ranking"], "ms/ranking",
+             peer="llama-cpp-python" if peer else None, peer_value=peer["ms_per_ranking"] if peer else None, **extra)
+        if peer:
+            pairs = list(zip(ours["answers"], peer["answers"]))
+            views = [(a[0][k], b[0][k]) for a, b in pairs for k in a[0]]
+            emit(f"ranker_llm_{style}_same_rooms", sum(x == y for x, y in views) / len(views), "share",
+                 views=len(views))
+            emit(f"ranker_llm_{style}_same_ranking", sum(a[1] == b[1] for a, b in pairs) / len(pairs), "share",
+                 same_top1=round(sum(a[1][0] == b[1][0] for a, b in pairs) / len(pairs), 4), rankings=len(pairs))
 
 
 def prompt_costs(path: Path = HOUSE_VIEWS, limit: int = 60) -> None:
@@ -416,14 +506,16 @@ def prompt_costs(path: Path = HOUSE_VIEWS, limit: int = 60) -> None:
 
 
 def _token_counter():
-    """Gemma 3's tokenizer (vocabulary only) when the `llm` extra is installed, else chars / 4."""
-    try:
-        from lgr_ranker.backends.llm import model_path
-        import llama_cpp
+    """Gemma 3's tokenizer (from the GGUF file of the `llm` extra) when it is installed, else chars / 4."""
+    from lgr_common.errors import BackendError
 
-        model = llama_cpp.Llama(model_path=str(model_path()), vocab_only=True, verbose=False)
-        return (lambda text: len(model.tokenize(text.encode(), add_bos=False, special=False))), "gemma3"
-    except ImportError:
+    try:
+        from lgr_ranker.backends.gemma import SpmTokenizer, read_gguf
+        from lgr_ranker.backends.llm import model_path
+
+        tokenizer = SpmTokenizer.from_fields(read_gguf(model_path())[0])
+        return (lambda text: len(tokenizer.encode(text, bos=False))), "gemma3"
+    except (ImportError, BackendError):
         return (lambda text: (len(text) + 3) // 4), "chars/4"
 
 
@@ -504,12 +596,15 @@ def make_cases(out: Path = HOUSE_VIEWS, poses_per_house: int = 12, seed: int = 0
 
 def main(parts: list[str]) -> None:
     """All parts, or only those named: accuracy, houses, inprocess, cache, workers; `cases`
-    (alone) writes the house-view cases."""
+    (alone) writes the house-view cases; `llm` (alone: minutes) times the `llm` backend."""
     if parts == ["cases"]:
         make_cases()
         return
     if parts == ["prompts"]:
         prompt_costs()
+        return
+    if parts == ["llm"]:
+        llm()
         return
     chosen = set(parts) or {"accuracy", "houses", "inprocess", "cache", "workers"}
     if "accuracy" in chosen:

@@ -2,9 +2,10 @@
 
 - views per second of an 8-view capture with EGL (render, decode, encode into a ViewsMessage),
   beside the tiny renderer as peer; of rendering alone; and views per CPU-second (EGL's llvmpipe
-  renders on every core, so on a loaded machine wall time understates it);
+  renders on every core, so on a loaded machine wall time understates it); each variant measured
+  alone in a process of its own, as an evaluation worker runs one simulator;
 - the same with furniture meshes (the default) against every object drawn as its box, per
-  renderer, all four timed alternately in one run; the share of instances drawn as meshes; the
+  renderer, the four taking turns in one run; the share of instances drawn as meshes; the
   first load of the house with an empty mesh cache (conversion) and with a warm one;
 - the bumper: milliseconds per metre driven with the exact swept disc, beside pybullet stepping
   a cylinder through the same obstacles (2 cm steps, getClosestPoints) as peer;
@@ -13,7 +14,9 @@
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
 import sys
 import tempfile
 import time
@@ -40,39 +43,55 @@ VIEWPOINTS = 4
 VARIANTS = {"egl": RenderConfig(renderer="egl"), "tiny": RenderConfig(renderer="tiny"),
             "egl_boxes": RenderConfig(renderer="egl", meshes=False),
             "tiny_boxes": RenderConfig(renderer="tiny", meshes=False)}
+ROUNDS = 3
+"""Each variant runs this many times, each time in a fresh process, the variants taking turns."""
 
 
-def capture_rates(repeat: int = 8) -> dict[str, tuple[float, ...]]:
-    """{variant: (capture views/s, render-only views/s, capture views per CPU-second of the
-    process, all its threads)} for EGL and tiny, with meshes and with boxes, timed alternately
-    (one capture of each in turn, ...) so all see the same load on a shared machine."""
-    sims = {name: Simulator(f"bench-{name}", SimulatorConfig(render=render)) for name, render in VARIANTS.items()}
+def measure_variant(name: str, repeat: int = 3) -> dict[str, list[float]]:
+    """Seconds per 8-view capture, per 8 renders alone and CPU seconds per capture (the process,
+    all its threads) of one variant, in this process alone: one simulator, as an evaluation
+    worker runs it. The first capture of each viewpoint is a warm-up."""
+    sim = Simulator(f"bench-{name}", SimulatorConfig(render=VARIANTS[name]))
     try:
-        starts = [e.start for e in sims["tiny"].episodes(EpisodesQuery(house=REF, count=VIEWPOINTS, seed=0)).episodes]
-        samples: dict[tuple[str, str], list[float]] = {(n, k): [] for n in sims for k in ("capture", "render", "cpu")}
+        starts = [e.start for e in sim.episodes(EpisodesQuery(house=REF, count=VIEWPOINTS, seed=0)).episodes]
+        samples: dict[str, list[float]] = {"capture": [], "render": [], "cpu": []}
         for i, start in enumerate(starts):
-            for sim in sims.values():
-                sim.reset(ResetCommand(episode_id="bench", house=REF, start=start)).raise_for_error()
-                sim.capture(CaptureCommand(episode_id="bench", viewpoint=i))  # warm-up
+            sim.reset(ResetCommand(episode_id="bench", house=REF, start=start)).raise_for_error()
+            sim.capture(CaptureCommand(episode_id="bench", viewpoint=i))  # warm-up
             for _ in range(repeat):
-                for name, sim in sims.items():
-                    t0, cpu0 = time.perf_counter(), time.process_time()
-                    sim.capture(CaptureCommand(episode_id="bench", viewpoint=i))
-                    t1, cpu1 = time.perf_counter(), time.process_time()
-                    for k in range(8):
-                        sim.render(start.x, start.z, 45.0 * k)
-                    t2 = time.perf_counter()
-                    samples[(name, "capture")].append(t1 - t0)
-                    samples[(name, "render")].append(t2 - t1)
-                    samples[(name, "cpu")].append(cpu1 - cpu0)
-        rates = {name: tuple(8 / float(np.median(samples[(name, k)])) for k in ("capture", "render", "cpu"))
-                 for name in sims}
-        if sims["egl"].renderer != "egl":
-            log("the EGL plugin did not load: both columns are the tiny renderer")
-        return rates
+                t0, cpu0 = time.perf_counter(), time.process_time()
+                sim.capture(CaptureCommand(episode_id="bench", viewpoint=i))
+                t1, cpu1 = time.perf_counter(), time.process_time()
+                for k in range(8):
+                    sim.render(start.x, start.z, 45.0 * k)
+                samples["capture"].append(t1 - t0)
+                samples["render"].append(time.perf_counter() - t1)
+                samples["cpu"].append(cpu1 - cpu0)
+        samples["renderer"] = sim.renderer  # type: ignore[assignment]
+        return samples
     finally:
-        for sim in sims.values():
-            sim.close()
+        sim.close()
+
+
+def capture_rates(rounds: int = ROUNDS) -> dict[str, tuple[float, ...]]:
+    """{variant: (capture views/s, render-only views/s, capture views per CPU-second)} for EGL
+    and tiny, with meshes and with boxes. Each measurement is one variant alone in a process of
+    its own (an EGL context per process, as in an evaluation worker: switching between several
+    simulators in one process slows the capture after each switch, which no evaluation does),
+    the variants taking turns, `rounds` times, so all see the same load on a shared machine."""
+    samples: dict[str, dict[str, list[float]]] = {n: {"capture": [], "render": [], "cpu": []} for n in VARIANTS}
+    for _ in range(rounds):
+        for name in VARIANTS:
+            out = subprocess.run([sys.executable, __file__, "--variant", name], capture_output=True, text=True,
+                                 check=True, cwd=Path(__file__).resolve().parent.parent)
+            measured = json.loads(out.stdout.strip().splitlines()[-1])
+            if name.startswith("egl") and measured.pop("renderer") != "egl":
+                log("the EGL plugin did not load: the egl columns are the tiny renderer")
+            measured.pop("renderer", None)
+            for key, values in measured.items():
+                samples[name][key].extend(values)
+    return {name: tuple(8 / float(np.median(samples[name][k])) for k in ("capture", "render", "cpu"))
+            for name in VARIANTS}
 
 
 def first_load_s() -> tuple[float, float]:
@@ -197,4 +216,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:2] == ["--variant"]:  # one variant, in this process alone (capture_rates)
+        print(json.dumps(measure_variant(sys.argv[2])))
+    else:
+        main()

@@ -1,7 +1,8 @@
-"""The `llm` backend with the real Gemma 3 270M model on llama-cpp-python (the `[llm]` extra,
-installed by `make venv`), and the `openai` backend's paper-style requests sent to
-llama-cpp-python's own OpenAI-compatible server running the same model: the first end-to-end
-check of that backend against a real model."""
+"""The `llm` backend with the real Gemma 3 270M model on torch (the `[llm]` extra, installed by
+`make venv`), and the `openai` backend's paper-style requests sent to llama.cpp's own
+OpenAI-compatible server (`llama-server`, prebuilt in the `xllamacpp` wheel of
+requirements-dev.txt) running the same GGUF file: the end-to-end check of that backend against a
+real model and a real server."""
 
 from __future__ import annotations
 
@@ -15,8 +16,7 @@ import httpx
 import numpy as np
 import pytest
 
-llama_cpp = pytest.importorskip(
-    "llama_cpp", reason='llama-cpp-python is not installed: pip install -e "services/ranker[llm]" (make venv does)')
+pytest.importorskip("gguf", reason='the `llm` extra is not installed: pip install -e "services/ranker[llm]" (make venv does)')
 
 from lgr_common.messages import RankRequest  # noqa: E402
 from lgr_common.metrics import Counters  # noqa: E402
@@ -29,7 +29,6 @@ from lgr_ranker.backends.openai import OpenAIChat  # noqa: E402
 from lgr_ranker.prompts import load_prompts  # noqa: E402
 from lgr_ranker.settings import RankerConfig  # noqa: E402
 
-from tests.conftest import free_port  # noqa: E402
 
 VIEWS = [{"id": "north", "objects": ["bed", "pillow"]}, {"id": "east", "objects": ["refrigerator", "stove"]},
          {"id": "south", "objects": ["toilet", "sink"]}, {"id": "west", "objects": []}]
@@ -82,42 +81,57 @@ async def test_debug_shows_each_step(llm: LlmBackend) -> None:
     assert steps[4].text in request().room_categories
 
 
-def _server(port: int, log) -> subprocess.Popen:
-    # Its log goes to a file: a pipe nobody reads would fill and stall the server.
-    return subprocess.Popen(
-        [sys.executable, "-m", "llama_cpp.server", "--model", str(model_path()), "--host", "127.0.0.1",
-         "--port", str(port), "--n_ctx", "2048", "--n_threads", "1", "--seed", "0"],
-        stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+SERVER = """
+import sys, xllamacpp
+params = xllamacpp.CommonParams()
+params.model.path = sys.argv[1]
+params.n_ctx = 2048
+params.cpuparams.n_threads = 1
+params.cpuparams_batch.n_threads = 1
+params.sampling.seed = 0
+server = xllamacpp.Server(params)
+print(server.listening_address, flush=True)
+sys.stdin.read()  # serves until the test closes our stdin
+"""
 
 
-async def test_openai_backend_against_llama_cpp_server_with_the_same_model(tmp_path) -> None:
-    port = free_port()
+async def test_openai_backend_against_llama_server_with_the_same_model(tmp_path) -> None:
+    pytest.importorskip("xllamacpp", reason="xllamacpp (llama.cpp's server, prebuilt) is not installed: "
+                                            "pip install -r requirements-dev.txt (make venv does)")
     log = (tmp_path / "server.log").open("wb")
-    server = _server(port, log)
+    # Its log goes to a file: a pipe nobody reads would fill and stall the server.
+    server = subprocess.Popen([sys.executable, "-c", SERVER, str(model_path())], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, stderr=log, env={**os.environ, "HF_HUB_OFFLINE": "1"})
     try:
+        address = server.stdout.readline().decode().strip()
+        assert address.startswith("http://127.0.0.1:"), (tmp_path / "server.log").read_text()[-2000:]
         deadline = time.monotonic() + 120
         async with httpx.AsyncClient() as client:
             while True:
                 assert server.poll() is None, (tmp_path / "server.log").read_text()[-2000:]
                 try:
-                    if (await client.get(f"http://127.0.0.1:{port}/v1/models")).status_code == 200:
+                    if (await client.get(f"{address}/v1/models")).status_code == 200:
                         break
                 except httpx.TransportError:
                     pass
-                assert time.monotonic() < deadline, "llama_cpp.server did not start"
+                assert time.monotonic() < deadline, "llama-server did not start"
                 await asyncio.sleep(0.2)
         counters = Counters()
         post = ResilientPost(http_client(120.0), name="openai", counters=counters, retries=0, backoff_s=0.01,
                              backoff_max_s=0.05, breaker=CircuitBreaker(5, 30.0))
-        chat = OpenAIChat(post, base_url=f"http://127.0.0.1:{port}/v1", model="gemma-3-270m", max_tokens=24)
+        chat = OpenAIChat(post, base_url=f"{address}/v1", model="gemma-3-270m", max_tokens=24)
         backend = ChatBackend(chat, load_prompts(), counters, max_parallel_calls=1)
         ranker = Ranker(backend, counters=counters)
         two = RankRequest.model_validate({"target": "toilet", "candidates": [VIEWS[0], VIEWS[2]]})
         response = await ranker.rank(two)
         await backend.close()
     finally:
-        server.terminate()
-        server.wait(timeout=20)
+        server.stdin.close()
+        try:
+            server.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait()
         log.close()
     # A 270M base model's answers are what they are; the wire, the conversation and the parser
     # must still give a permutation with an honest status.

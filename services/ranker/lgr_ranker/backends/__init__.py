@@ -2,7 +2,7 @@
 
     RankerBackend            the protocol: rank a normalised Query -> RankOutcome
     ├── EmbeddingBackend     `embedding` (default, offline): all-MiniLM-L6-v2 sentence embeddings
-    ├── LlmBackend           `llm` (offline, extra `[llm]`): Gemma 3 270M on llama.cpp, scored from logits
+    ├── LlmBackend           `llm` (offline, extra `[llm]`): Gemma 3 270M on torch (gemma.py), scored from logits
     └── ChatBackend          the paper's prompt flow over a chat model, with parsing and repair
         ├── OpenAIChat       `openai`: any OpenAI-compatible /chat/completions server
         └── GeminiChat       `gemini`: Google's generateContent REST API
