@@ -36,6 +36,13 @@ def house_main(argv: list[str] | None = None) -> int:
     generate = commands.add_parser("generate", help="write a procedural house built from real statistics")
     generate.add_argument("--seed", type=int, required=True)
     generate.add_argument("--out", type=Path, required=True)
+    generate.add_argument("--layout", choices=["default", "branching"], default="default",
+                          help="default: 3 to 8 rooms on a slicing plan; branching: 6 to 12 rooms round a hub "
+                               "(a hallway or a living room with at least 3 doors), 2+ bedrooms and bathrooms")
+    stats = commands.add_parser("stats", help="rooms, hub degree and the strata of seeded episodes (issue 32)")
+    stats.add_argument("files", type=Path, nargs="+")
+    stats.add_argument("--episodes", type=int, default=50, help="episodes per house (GroundTruth.episodes)")
+    stats.add_argument("--seed", type=int, default=0)
     views = commands.add_parser("views", help="write the 8 views from a point: RGB PNG, depth as 16-bit PNG "
                                               "millimetres (0 = no return), instance ids as 16-bit PNG")
     views.add_argument("file", type=Path)
@@ -54,7 +61,9 @@ def house_main(argv: list[str] | None = None) -> int:
         if args.command == "check":
             return _check(args.file)
         if args.command == "generate":
-            return _generate(args.seed, args.out)
+            return _generate(args.seed, args.out, args.layout)
+        if args.command == "stats":
+            return _stats(args.files, args.episodes, args.seed)
         if args.command == "coverage":
             return _coverage(args.files)
         return _views(args.file, args.x, args.z, args.out, args.renderer, not args.boxes, args.sheet)
@@ -95,16 +104,43 @@ def _check(file: Path) -> int:
     return 1 if problems else 0
 
 
-def _generate(seed: int, out: Path) -> int:
+def _generate(seed: int, out: Path, layout: str = "default") -> int:
     from lgr_simulator.generator import generate_house
 
-    text = generate_house(seed)
+    text = generate_house(seed, layout)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text, encoding="utf-8")
     house = json.loads(text)
     rooms = Counter(r["roomType"] for r in house["rooms"])
     print(f"wrote {out}: {len(house['rooms'])} rooms ({', '.join(f'{n} {t}' for t, n in sorted(rooms.items()))}), "
           f"{len(house['objects'])} floor and wall objects")
+    return 0
+
+
+def _stats(files: list[Path], episodes: int, seed: int) -> int:
+    from lgr_simulator.strata import house_shape, classify_episode, summarize
+
+    shapes, strata = [], []
+    print(f"{'house':<28} rooms  bed bath  hub degree  start_room no_decision decision next_room wrong_branches")
+    for file in files:
+        house = parse_house(read_house_json(file), file.stem, str(file))
+        truth = GroundTruth(house, SimulatorConfig())
+        shape = house_shape(truth)
+        mine = [classify_episode(truth, e) for e in truth.episodes(file.stem, episodes, seed)]
+        shapes.append(shape)
+        strata += mine
+        s = summarize(mine)
+        print(f"{file.stem:<28} {shape.rooms:>5} {shape.bedrooms:>4} {shape.bathrooms:>4}  {shape.hub_type:<10} {shape.hub_degree:>2}"
+              f"  {s['start_room']:>10.1%} {s['no_decision']:>11.1%} {s['decision']:>8.1%} {s['next_room']:>9.1%}"
+              f" {s['wrong_branches']:>14.2f}")
+    n = len(shapes)
+    s = summarize(strata)
+    mean = lambda values: sum(values) / n  # noqa: E731
+    print(f"{'mean of ' + str(n) + ' houses':<28} {mean([x.rooms for x in shapes]):>5.1f} "
+          f"{mean([x.bedrooms for x in shapes]):>4.1f} {mean([x.bathrooms for x in shapes]):>4.1f}  "
+          f"{'':<10} {mean([x.hub_degree for x in shapes]):>2.1f}  {s['start_room']:>10.1%} {s['no_decision']:>11.1%}"
+          f" {s['decision']:>8.1%} {s['next_room']:>9.1%} {s['wrong_branches']:>14.2f}")
+    print(f"{len(strata)} episodes (seed {seed}); hub: the room with the most rooms it opens onto")
     return 0
 
 

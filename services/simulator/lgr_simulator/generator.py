@@ -14,9 +14,22 @@ Which statistic drives which choice:
 | small objects | `receptacle_contents`: each object type on each receptacle with its observed probability |
 | sizes | the AI2-THOR asset boxes (`ai2thor_asset_bboxes.csv`): a real asset of the type is drawn and its box used |
 
+The `branching` layout (issue 32: homes where choosing among doors matters) changes the plan and
+keeps every other row above:
+
+| choice | statistic |
+|---|---|
+| how many rooms of each type | a Structured3D composition with at least 2 bedrooms and 2 bathrooms and 6 to 12 rooms, drawn by frequency, counting the four types and `corridor` (a corridor becomes one `Hallway`) |
+| the hub | the hallway when the composition has a corridor, else a living room |
+| hallway size | one cell of ProcTHOR's floor-plan grid wide, U(1.6, 2.2) m (`interior_boundary_scale`), across the whole house |
+| bathrooms | one stays shared and opens onto the hub; the others are en-suites, each opening only onto its bedroom (ProcTHOR's `avoid_doors_from_metarooms`; Bathroom-Bedroom is ProcTHOR's commonest door, 21 of 102) |
+| layout | a band holding the hub (a living room flanked by up to two rooms, chosen so the hub is closest to square), a row of rooms on each side of it; each room's area as drawn |
+| doors | every room touching the hub opens onto it (en-suites excepted); the rest join the spanning tree with ProcTHOR's door counts as weights, never through a bathroom; the hub needs at least 3 doors |
+| hallway objects | iGibson's 5 corridors: chair, chest (Dresser), console table (SideTable), dryer, floor lamp, shelf (ShelvingUnit), washer, pictures, each with its fraction of corridors and count |
+
 Every house is checked with the simulator's own ground truth (all rooms reachable by the
-robot); a layout that fails is drawn again from (seed, attempt), so a seed always gives the
-same house, byte for byte.
+robot; for `branching` also every target instance); a layout that fails is drawn again from
+(seed, attempt), so a seed always gives the same house, byte for byte.
 """
 
 from __future__ import annotations
@@ -61,6 +74,19 @@ WALL_GAP_M = 0.04
 DOOR_CLEARANCE_M = 0.9
 MAX_ATTEMPTS = 50
 MAX_ON_RECEPTACLE = 6
+
+LAYOUTS = ("default", "branching")
+BRANCHING_ROOMS = (6, 12)
+"""Homes of 6 to 12 rooms: ProcTHOR's own room specs go up to `12-room` and `12-room-3-bed`."""
+HALLWAY_WIDTH_M = (1.6, 2.2)
+"""A hallway is one cell of ProcTHOR's floor-plan grid wide: `interior_boundary_scale` is
+U(1.6, 2.2) m per cell (procthor/utils/types.py, `SamplingVars.sample`), its narrowest room."""
+MIN_HUB_DOORS = 3
+BRANCHING_ATTEMPTS = 200
+"""Plans drawn per seed before giving up: most fail cheaply (a room too thin, a bathroom off the hub)."""
+_IGIBSON_CORRIDOR_TYPES = {**_IGIBSON_TYPES, "console_table": "SideTable"}
+"""iGibson corridor furniture as ProcTHOR types; ProcTHOR has no console table, and a side
+table is the narrow table against a wall that a console table is."""
 
 
 @dataclass(frozen=True)
@@ -115,15 +141,23 @@ class Priors:
     flags: dict[str, dict[str, bool]]
     receptacles: dict[str, tuple[tuple[str, float], ...]]
     by_type: dict[str, tuple[Asset, ...]]
+    branching_compositions: tuple[tuple[dict[str, int], float], ...] = ()
+    """The compositions of the `branching` layout, `Hallway` counted (0 or 1)."""
 
 
 @functools.cache
 def priors() -> Priors:
-    compositions = []
+    compositions, branching = [], []
     for row in rows("structured3d_house_compositions.csv"):
         counts = {room: int(row[col]) for col, room in _S3D_COLUMNS.items()}
         if MIN_ROOMS <= sum(counts.values()) <= MAX_ROOMS:
             compositions.append((counts, float(row["n_scenes"])))
+        counts = {**counts, "Hallway": min(int(row["n_corridor"]), 1)}
+        if not counts["Hallway"] and not counts["LivingRoom"]:
+            counts["LivingRoom"] = 1  # the hub
+        if (counts["Bedroom"] >= 2 and counts["Bathroom"] >= 2
+                and BRANCHING_ROOMS[0] <= sum(counts.values()) <= BRANCHING_ROOMS[1]):
+            branching.append((counts, float(row["n_scenes"])))
     areas = {row["room_type"]: tuple(float(row[k]) for k in ("area_min_m2", "area_p25_m2", "area_median_m2",
                                                               "area_p75_m2", "area_max_m2"))
              for row in rows("procthor_sample_houses_room_areas.csv")}
@@ -152,6 +186,17 @@ def priors() -> Priors:
         wall_types[room] = tuple(t for t in candidates if flags.get(t, {}).get("onWall"))
         for t in allowed - {p[1] for p in presence if p[0] == room}:
             presence[(room, t)] = (DEFAULT_PRESENCE * (1 - P_W1_SKIPPED if weights[(room, t)] == 1 else 1.0), 1.0, 1)
+    hallway = set()
+    for row in rows("igibson_room_furniture_summary.csv"):
+        kind = _IGIBSON_CORRIDOR_TYPES.get(row["object_category"])
+        if row["room_type"] == "corridor" and kind:
+            presence[("Hallway", kind)] = (float(row["frac_rooms_with_category"]),
+                                           float(row["mean_count_when_present"]), int(row["max_count"]))
+            hallway.add(kind)
+    candidates = sorted(hallway - NOT_OBJECTS - {"Television"})
+    floor_types["Hallway"] = tuple(t for t in candidates if flags.get(t, {}).get("onFloor")
+                                   and not flags[t]["isPickupable"])
+    wall_types["Hallway"] = tuple(t for t in candidates if flags.get(t, {}).get("onWall"))
     receptacles: dict[str, list[tuple[str, float]]] = {}
     for row in rows("receptacle_contents.csv"):
         receptacles.setdefault(row["receptacle_type"], []).append((row["object_type"], float(row["p"])))
@@ -159,32 +204,44 @@ def priors() -> Priors:
     for asset in sorted(assets().values(), key=lambda a: a.asset_id):
         by_type.setdefault(asset.object_type, []).append(asset)
     return Priors(tuple(compositions), areas, doors, presence, floor_types, wall_types, flags,
-                  {k: tuple(v) for k, v in receptacles.items()}, {k: tuple(v) for k, v in by_type.items()})
+                  {k: tuple(v) for k, v in receptacles.items()}, {k: tuple(v) for k, v in by_type.items()},
+                  tuple(branching))
 
 
-def generate(seed: int) -> dict[str, Any]:
-    """A connected house for a seed (deterministic), as ProcTHOR JSON."""
+def generate(seed: int, layout: str = "default") -> dict[str, Any]:
+    """A connected house for a seed (deterministic), as ProcTHOR JSON; `layout` is one of
+    LAYOUTS (`default`: 3 to 8 rooms on a slicing plan; `branching`: 6 to 12 rooms round a hub)."""
+    if layout not in LAYOUTS:
+        raise ValueError(f"unknown layout {layout!r}: one of {', '.join(LAYOUTS)}")
     config = SimulatorConfig()
+    branching = layout == "branching"
     for attempt in range(MAX_ATTEMPTS):
-        rng = np.random.default_rng([seed, attempt])
-        house = _Generator(priors(), rng).house({"generator": "lgr-simulator", "seed": seed, "attempt": attempt})
+        if branching:
+            rng = np.random.default_rng([seed, attempt, 1])
+            house = _BranchingGenerator(priors(), rng).house(
+                {"generator": "lgr-simulator", "layout": layout, "seed": seed, "attempt": attempt})
+        else:
+            rng = np.random.default_rng([seed, attempt])
+            house = _Generator(priors(), rng).house({"generator": "lgr-simulator", "seed": seed, "attempt": attempt})
         if house is None:
             continue
         truth = GroundTruth(parse_house(house, f"generated-{seed}"), config)
         if truth.unreachable_rooms() or not truth.target_types():
             continue
+        if branching and truth.unreachable_instances():
+            continue
         start = truth.sample_poses(1, seed)[0]
         house["metadata"]["agent"] = {"position": {"x": start.x, "y": 0.95, "z": start.z},
                                       "rotation": {"x": 0, "y": start.yaw_deg, "z": 0}, "horizon": 0, "standing": True}
         return house
-    raise RuntimeError(f"no connected house for seed {seed} in {MAX_ATTEMPTS} attempts")
+    raise RuntimeError(f"no connected {layout} house for seed {seed} in {MAX_ATTEMPTS} attempts")
 
 
-def generate_house(seed: int) -> str:
+def generate_house(seed: int, layout: str = "default") -> str:
     """`generate` as the bytes `lgr house generate` writes."""
     import json
 
-    return json.dumps(generate(seed), indent=1) + "\n"
+    return json.dumps(generate(seed, layout), indent=1) + "\n"
 
 
 class _Generator:
@@ -272,6 +329,11 @@ class _Generator:
             i, j = options[int(self.rng.choice(len(options), p=np.array(weights) / sum(weights)))]
             self._door(by_index[i], by_index[j], shared[(i, j)])
             tree.update((i, j))
+        self._front_door(hub, rooms)
+        return True
+
+    def _front_door(self, hub: _Room, rooms: list[_Room]) -> None:
+        """An exterior door (closed: the robot stays in) on a wall of the hub no room shares."""
         outer = _exterior_sides(hub, rooms)
         if outer:
             side, lo, hi = outer[int(self.rng.integers(len(outer)))]
@@ -281,7 +343,6 @@ class _Generator:
                 self.writer.add_door(f"door|1|{hub.index}", asset.asset_id, hub.id, None, a, b, asset.size[1])
                 along = (a[0], b[0]) if side in (0, 1) else (a[1], b[1])
                 hub.wall_spans.append((side, min(along) - 0.1, max(along) + 0.1))
-        return True
 
     def _door(self, a: _Room, b: _Room, edge: tuple[str, float, float, float]) -> None:
         axis, line, lo, hi = edge
@@ -492,6 +553,196 @@ class _Generator:
         return fits[int(self.rng.integers(len(fits)))] if fits else None
 
 
+@dataclass(frozen=True)
+class _Unit:
+    """Rooms placed together: one room, or a bedroom and its en-suite bathroom."""
+
+    types: tuple[str, ...]
+    areas: tuple[float, ...]
+
+    @property
+    def area(self) -> float:
+        return sum(self.areas)
+
+
+class _BranchingGenerator(_Generator):
+    """Rooms round a hub (a hallway, or a living room) so that most ways pass a choice of doors:
+    a band across the house holds the hub, a row of rooms lies on each side of the band."""
+
+    def house(self, metadata: dict[str, Any]) -> dict[str, Any] | None:
+        counts = self._branching_counts()
+        hub_type = "Hallway" if counts["Hallway"] else "LivingRoom"
+        for _ in range(BRANCHING_ATTEMPTS):
+            plan = self._plan(counts, hub_type)
+            if plan is None:
+                continue
+            rooms, en_suites, doors = plan
+            for room in rooms:
+                r = room.rect
+                self.writer.add_room(room.id, room.room_type, [(r.x0, r.z0), (r.x0, r.z1), (r.x1, r.z1), (r.x1, r.z0)])
+            for a, b in doors:
+                self._door(rooms[a], rooms[b], _shared_edge(rooms[a].rect, rooms[b].rect))
+            self._front_door(rooms[0], rooms)
+            for room in rooms:
+                self._windows(room, rooms)
+            for room in rooms:
+                self._furnish(room)
+            order = ("Hallway", "LivingRoom", "Kitchen", "Bedroom", "Bathroom")
+            types = [room.room_type for room in rooms]
+            spec = "+".join(f"{types.count(t)}-{t}" for t in order if t in types)
+            return self.writer.house({**metadata, "roomSpecId": f"branching:{spec}",
+                                      "hub": rooms[0].id, "enSuites": {rooms[b].id: rooms[a].id for b, a in en_suites.items()}})
+        return None
+
+    def _branching_counts(self) -> dict[str, int]:
+        counts, weights = zip(*self.p.branching_compositions)
+        return counts[int(self.rng.choice(len(counts), p=np.array(weights) / sum(weights)))]
+
+    def _units(self, counts: dict[str, int], hub_type: str) -> list[_Unit]:
+        beds, baths = counts["Bedroom"], counts["Bathroom"]
+        en_suites = min(baths - 1, beds)  # one bathroom at least stays shared, off the hub
+        types: list[tuple[str, ...]] = [("Bedroom", "Bathroom") if i < en_suites else ("Bedroom",) for i in range(beds)]
+        types += [("Bathroom",)] * (baths - en_suites) + [("Kitchen",)] * counts["Kitchen"]
+        types += [("LivingRoom",)] * (counts["LivingRoom"] - (hub_type == "LivingRoom"))
+        return [_Unit(t, tuple(self._area(room) for room in t)) for t in types]
+
+    def _plan(self, counts: dict[str, int], hub_type: str
+              ) -> tuple[list[_Room], dict[int, int], list[tuple[int, int]]] | None:
+        """Rooms (the hub first), en-suite -> bedroom indices into them, and the doors as index
+        pairs; None when the drawn plan breaks a rule (a room too thin, a bathroom off its place,
+        a hub with fewer than MIN_HUB_DOORS doors)."""
+        units = self._units(counts, hub_type)
+        order = [int(i) for i in self.rng.permutation(len(units))]
+        aspect = self.rng.uniform(1.0, 1.6)
+        coins = [bool(c < 0.5) for c in self.rng.uniform(size=len(units) + 1)]
+        rooms_area = sum(u.area for u in units)
+        if hub_type == "Hallway":
+            width = round(math.sqrt(rooms_area * aspect), 2)
+            hub_area = width * round(float(self.rng.uniform(*HALLWAY_WIDTH_M)), 2)
+            flank_counts: tuple[int, ...] = (0,)
+        else:
+            hub_area = self._area("LivingRoom")
+            width = round(math.sqrt((rooms_area + hub_area) * aspect), 2)
+            flank_counts = tuple(range(min(2, len(order) - 1) + 1))
+        # A living room is flanked by the first 0, 1 or 2 units of the order: whichever plan
+        # leaves its most elongated room closest to square.
+        best = None
+        for k in flank_counts:
+            placed, pairs = _arrange(hub_type, hub_area, units, order, k, width, coins)
+            worst = max(max(r.width, r.depth) / min(r.width, r.depth) for _, r in placed)
+            if best is None or worst < best[0]:
+                best = (worst, placed, pairs)
+        _, placed, pairs = best
+        rooms = [_Room(f"room|{n + 2}", t, r, n + 2) for n, (t, r) in enumerate(placed)]
+        if any(min(r.rect.width, r.rect.depth) < (HALLWAY_WIDTH_M[0] if r.room_type == "Hallway" else MIN_ROOM_SIDE_M)
+               for r in rooms):
+            return None
+        en_suites = dict(pairs)
+        doors = self._door_plan(rooms, en_suites)
+        return None if doors is None else (rooms, en_suites, doors)
+
+    def _door_plan(self, rooms: list[_Room], en_suites: dict[int, int]) -> list[tuple[int, int]] | None:
+        """Which rooms a door joins (index pairs): the hub to every room touching it but the
+        en-suites, each en-suite to its bedroom, the rest by a spanning tree weighted by
+        ProcTHOR's door counts, never through a bathroom."""
+        edges = {}
+        for i, a in enumerate(rooms):
+            for j in range(i + 1, len(rooms)):
+                edge = _shared_edge(a.rect, rooms[j].rect)
+                if edge is not None and edge[3] - edge[2] >= 1.4:
+                    edges[(i, j)] = edges[(j, i)] = edge
+        if any((bath, bed) not in edges for bath, bed in en_suites.items()):
+            return None
+        hub_doors = [j for j in range(1, len(rooms)) if (0, j) in edges and j not in en_suites]
+        shared_baths = [j for j, r in enumerate(rooms) if r.room_type == "Bathroom" and j not in en_suites]
+        if len(hub_doors) < MIN_HUB_DOORS or any(j not in hub_doors for j in shared_baths):
+            return None
+        doors = [(0, j) for j in hub_doors] + [(bed, bath) for bath, bed in en_suites.items()]
+        tree = {0, *hub_doors}
+        tree |= {bath for bath, bed in en_suites.items() if bed in tree}
+        while len(tree) < len(rooms):
+            options = [(i, j) for (i, j) in edges if i in tree and j not in tree
+                       and rooms[i].room_type != "Bathroom" and j not in en_suites]
+            if not options:
+                return None
+            weights = np.array([self.p.doors.get(frozenset((rooms[i].room_type, rooms[j].room_type)), 0.0) + 1.0
+                                for i, j in options])
+            i, j = options[int(self.rng.choice(len(options), p=weights / weights.sum()))]
+            doors.append((i, j))
+            tree.add(j)
+            tree |= {bath for bath, bed in en_suites.items() if bed == j}
+        return doors
+
+
+def _arrange(hub_type: str, hub_area: float, units: list[_Unit], order: list[int], flanks: int, width: float,
+             coins: list[bool]) -> tuple[list[tuple[str, Rect]], list[tuple[int, int]]]:
+    """The branching plan's rectangles, the hub first: a band across the house (x) holding the
+    hub and its first `flanks` units of `order`, the other units in two rows below and above it
+    (each unit to the lighter row), every rectangle's area its rooms' drawn area. `coins` are
+    fair coin flips drawn beforehand (which side a single flank takes, how a pair is split)."""
+    band = round((hub_area + sum(units[i].area for i in order[:flanks])) / width, 2)
+    rows: tuple[list[int], list[int]] = ([], [])
+    loads = [0.0, 0.0]
+    for i in order[flanks:]:
+        side = 0 if loads[0] <= loads[1] else 1
+        rows[side].append(i)
+        loads[side] += units[i].area
+    below, above = (round(load / width, 2) for load in loads)
+    placed: list[tuple[str, Rect]] = [(hub_type, Rect(0.0, below, width, below + band))]
+    pairs: list[tuple[int, int]] = []  # (bathroom, bedroom) positions in `placed`
+
+    def put(i: int, rect: Rect, hub_side: int) -> None:
+        unit = units[i]
+        if len(unit.types) == 1:
+            placed.append((unit.types[0], rect))
+            return
+        bed, bath = _split_pair(rect, unit.areas, hub_side, coins[i])
+        placed.extend((("Bedroom", bed), ("Bathroom", bath)))
+        pairs.append((len(placed) - 1, len(placed) - 2))
+
+    if flanks:
+        left = order[0] if flanks == 2 or coins[-1] else None
+        right = next((i for i in order[:flanks] if i != left), None)
+        x0 = round(units[left].area / band, 2) if left is not None else 0.0
+        x1 = round(width - units[right].area / band, 2) if right is not None else width
+        placed[0] = (hub_type, Rect(x0, below, x1, below + band))
+        if left is not None:
+            put(left, Rect(0.0, below, x0, below + band), 3)
+        if right is not None:
+            put(right, Rect(x1, below, width, below + band), 2)
+    for members, z0, z1, hub_side in ((rows[0], 0.0, below, 1), (rows[1], below + band, below + band + above, 0)):
+        x, total = 0.0, sum(units[i].area for i in members)
+        for n, i in enumerate(members):
+            end = width if n == len(members) - 1 else round(x + width * units[i].area / total, 2)
+            put(i, Rect(x, z0, end, z1), hub_side)
+            x = end
+    return placed, pairs
+
+
+def _split_pair(rect: Rect, areas: tuple[float, ...], hub_side: int, first: bool) -> tuple[Rect, Rect]:
+    """A bedroom and its en-suite in one rectangle (bedroom, bathroom): the bedroom on the hub's
+    side (0: z0, 1: z1, 2: x0, 3: x1) and the bathroom behind it when both keep
+    MIN_ROOM_SIDE_M, else side by side along the hub's wall (`first`: the bedroom at the low end)."""
+    share = areas[0] / sum(areas)
+    if hub_side in (0, 1):
+        cut = round(rect.z0 + rect.depth * (share if hub_side == 0 else 1 - share), 2)
+        near, far = Rect(rect.x0, rect.z0, rect.x1, cut), Rect(rect.x0, cut, rect.x1, rect.z1)
+        behind = min(cut - rect.z0, rect.z1 - cut) >= MIN_ROOM_SIDE_M
+    else:
+        cut = round(rect.x0 + rect.width * (share if hub_side == 2 else 1 - share), 2)
+        near, far = Rect(rect.x0, rect.z0, cut, rect.z1), Rect(cut, rect.z0, rect.x1, rect.z1)
+        behind = min(cut - rect.x0, rect.x1 - cut) >= MIN_ROOM_SIDE_M
+    if behind:
+        return (far, near) if hub_side in (1, 3) else (near, far)
+    if hub_side in (0, 1):
+        cut = round(rect.x0 + rect.width * (share if first else 1 - share), 2)
+        a, b = Rect(rect.x0, rect.z0, cut, rect.z1), Rect(cut, rect.z0, rect.x1, rect.z1)
+    else:
+        cut = round(rect.z0 + rect.depth * (share if first else 1 - share), 2)
+        a, b = Rect(rect.x0, rect.z0, rect.x1, cut), Rect(rect.x0, cut, rect.x1, rect.z1)
+    return (a, b) if first else (b, a)
+
+
 def _slice(rect: Rect, areas: list[float]) -> list[Rect]:
     """Cut `rect` into len(areas) rectangles in proportion to the areas, in list order."""
     if len(areas) == 1:
@@ -561,7 +812,7 @@ def _exterior_sides(room: _Room, rooms: list[_Room]) -> list[tuple[int, float, f
 
 def _span_on(rect: Rect, side: int, lo: float, hi: float, width: float,
              rng: np.random.Generator) -> tuple[tuple[float, float], tuple[float, float]]:
-    start = round(float(rng.uniform(lo + 0.3, hi - 0.3 - width)), 3)
+    start = round(_uniform(rng, lo + 0.3, hi - 0.3 - width), 3)  # the middle of a tight stretch
     if side == 0:
         return (start, rect.z0), (start + width, rect.z0)
     if side == 1:

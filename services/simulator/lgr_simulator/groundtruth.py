@@ -97,6 +97,8 @@ class GroundTruth:
         self._lock = threading.Lock()
         self._fields: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._regions: dict[str, np.ndarray] = {}
+        self._room_of_node: np.ndarray | None = None
+        self._room_graph: dict[str, frozenset[str]] | None = None
 
     # -- construction --------------------------------------------------------------------------
     def _instance(self, obj) -> Instance:
@@ -149,6 +151,83 @@ class GroundTruth:
         for room in self.house.rooms:
             if not planar.points_in_polygon(x, z, room.polygon).any():
                 out.append(room)
+        return out
+
+    def unreachable_instances(self, object_types: list[str] | None = None) -> list[Instance]:
+        """Instances of the types (default TARGET_TYPES) whose own success region holds no
+        reachable cell: a target the robot can never succeed at."""
+        wanted = set(object_types or TARGET_TYPES)
+        reachable = self.reachable()
+        out = []
+        for instance in self.instances:
+            if instance.object_type in wanted:
+                region = np.zeros_like(self.navigable)
+                self._mark_near(region, instance)
+                if not (region & reachable).any():
+                    out.append(instance)
+        return out
+
+    # -- rooms ---------------------------------------------------------------------------------
+    def _rooms_of_nodes(self) -> np.ndarray:
+        """Index into `house.rooms` of the room whose floor holds each navigable cell's centre
+        (-1: none), per graph node; the first room wins on a shared edge."""
+        with self._lock:
+            if self._room_of_node is None:
+                labels = np.full(len(self._cells), -1, dtype=np.int64)
+                x, z = self.frame.to_world(self._cells[:, 0], self._cells[:, 1])
+                for index, room in enumerate(self.house.rooms):
+                    inside = planar.points_in_polygon(x, z, room.polygon) & (labels < 0)
+                    labels[inside] = index
+                self._room_of_node = labels
+            return self._room_of_node
+
+    def room_at(self, x: float, z: float) -> str:
+        """The id of the room whose floor holds (x, z) ("" when none does)."""
+        return next((r.id for r in self.house.rooms if planar.point_in_polygon(x, z, r.polygon)), "")
+
+    def room_graph(self) -> dict[str, frozenset[str]]:
+        """For each room, the rooms the robot can drive into from it directly: those joined to it
+        by an edge of the navigable graph, i.e. through a door or an open connection it fits
+        through (a door blocked by furniture joins nothing)."""
+        labels = self._rooms_of_nodes()
+        with self._lock:
+            if self._room_graph is None:
+                edges = self._graph.tocoo()
+                a, b = labels[edges.row], labels[edges.col]
+                keep = (a >= 0) & (b >= 0) & (a != b)
+                ids = [r.id for r in self.house.rooms]
+                neighbours: dict[str, set[str]] = {room_id: set() for room_id in ids}
+                for i, j in set(zip(a[keep].tolist(), b[keep].tolist())):
+                    neighbours[ids[i]].add(ids[j])
+                    neighbours[ids[j]].add(ids[i])
+                self._room_graph = {k: frozenset(v) for k, v in neighbours.items()}
+            return self._room_graph
+
+    def path_cells(self, x: float, z: float, object_type: str) -> np.ndarray:
+        """(N, 2) grid cells (row, col) of the shortest way Dijkstra finds from a pose to the
+        type's success region, start first (empty when no path reaches it)."""
+        field, predecessors = self._field(object_type)
+        snapped = self._snap(x, z, field)
+        if snapped is None:
+            return np.empty((0, 2), dtype=np.int64)
+        node, nodes = int(self._node[snapped]), []
+        while node >= 0:
+            nodes.append(node)
+            node = int(predecessors[node])
+        return self._cells[nodes]
+
+    def path_rooms(self, x: float, z: float, object_type: str) -> list[str]:
+        """Room ids along the shortest way from a pose to the type's success region, in the
+        order it passes them (a room re-entered appears again); cells on no floor are skipped."""
+        cells = self.path_cells(x, z, object_type)
+        if len(cells) == 0:
+            return []
+        labels = self._rooms_of_nodes()[self._node[cells[:, 0], cells[:, 1]]]
+        ids = [r.id for r in self.house.rooms]
+        out: list[str] = []
+        for label in labels.tolist():
+            if label >= 0 and (not out or out[-1] != ids[label]):
+                out.append(ids[label])
         return out
 
     # -- targets -------------------------------------------------------------------------------
