@@ -1,4 +1,4 @@
-"""`lgr house check|generate|views|coverage` through the `lgr` command's dispatch."""
+"""`lgr house check|generate|views|coverage|stats` through the `lgr` command's dispatch."""
 
 from __future__ import annotations
 
@@ -85,3 +85,14 @@ def test_coverage_counts_instances_and_targets_drawn_as_meshes(capsys):
     code, out, _ = run(capsys, "house", "coverage", str(BIG_HOUSE))
     assert code in (None, 0)
     assert "procthor_4room_mq1" in out and "targets  22/22" in out and out.strip().endswith("over 1 houses")
+
+
+def test_stats_prints_rooms_hub_and_strata_per_house_and_over_all(capsys):
+    branching = BIG_HOUSE.parent / "branching" / "report" / "branching_s2000.json"
+    code, out, _ = run(capsys, "house", "stats", str(BIG_HOUSE), str(branching), "--episodes", "4")
+    assert code == 0
+    rows = out.splitlines()
+    assert rows[0].split()[:4] == ["house", "rooms", "bed", "bath"] and "decision" in rows[0]
+    assert rows[1].split()[:4] == ["procthor_4room_mq1", "4", "1", "1"]
+    assert rows[2].split()[:3] == ["branching_s2000", "6", "2"]
+    assert rows[3].startswith("mean of 2 houses") and rows[4].startswith("8 episodes (seed 0)")

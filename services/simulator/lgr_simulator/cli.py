@@ -1,4 +1,4 @@
-"""`lgr simulator` runs the service; `lgr house check|generate|views|coverage` work on house files."""
+"""`lgr simulator` runs the service; `lgr house check|generate|views|coverage|stats` work on house files."""
 
 from __future__ import annotations
 
@@ -118,7 +118,9 @@ def _generate(seed: int, out: Path, layout: str = "default") -> int:
 
 
 def _stats(files: list[Path], episodes: int, seed: int) -> int:
-    from lgr_simulator.strata import house_shape, classify_episode, summarize
+    """Per house and over all: rooms, bedrooms, bathrooms, the hub and how many rooms it opens
+    onto, and the strata of `episodes` seeded episodes (lgr_simulator.strata)."""
+    from lgr_simulator.strata import classify_episode, house_shape, summarize
 
     shapes, strata = [], []
     print(f"{'house':<28} rooms  bed bath  hub degree  start_room no_decision decision next_room wrong_branches")
@@ -133,13 +135,12 @@ def _stats(files: list[Path], episodes: int, seed: int) -> int:
         print(f"{file.stem:<28} {shape.rooms:>5} {shape.bedrooms:>4} {shape.bathrooms:>4}  {shape.hub_type:<10} {shape.hub_degree:>2}"
               f"  {s['start_room']:>10.1%} {s['no_decision']:>11.1%} {s['decision']:>8.1%} {s['next_room']:>9.1%}"
               f" {s['wrong_branches']:>14.2f}")
-    n = len(shapes)
     s = summarize(strata)
-    mean = lambda values: sum(values) / n  # noqa: E731
-    print(f"{'mean of ' + str(n) + ' houses':<28} {mean([x.rooms for x in shapes]):>5.1f} "
-          f"{mean([x.bedrooms for x in shapes]):>4.1f} {mean([x.bathrooms for x in shapes]):>4.1f}  "
-          f"{'':<10} {mean([x.hub_degree for x in shapes]):>2.1f}  {s['start_room']:>10.1%} {s['no_decision']:>11.1%}"
-          f" {s['decision']:>8.1%} {s['next_room']:>9.1%} {s['wrong_branches']:>14.2f}")
+    rooms, beds, baths, degree = (sum(getattr(x, k) for x in shapes) / len(shapes)
+                                  for k in ("rooms", "bedrooms", "bathrooms", "hub_degree"))
+    print(f"{f'mean of {len(shapes)} houses':<28} {rooms:>5.1f} {beds:>4.1f} {baths:>4.1f}  {'':<10} {degree:>2.1f}"
+          f"  {s['start_room']:>10.1%} {s['no_decision']:>11.1%} {s['decision']:>8.1%} {s['next_room']:>9.1%}"
+          f" {s['wrong_branches']:>14.2f}")
     print(f"{len(strata)} episodes (seed {seed}); hub: the room with the most rooms it opens onto")
     return 0
 
