@@ -23,7 +23,7 @@ keeps every other row above:
 | the hub | the hallway when the composition has a corridor, else a living room |
 | hallway size | one cell of ProcTHOR's floor-plan grid wide, U(1.6, 2.2) m (`interior_boundary_scale`), across the whole house |
 | bathrooms | one stays shared and opens onto the hub; the others are en-suites, each opening only onto its bedroom (ProcTHOR's `avoid_doors_from_metarooms`; Bathroom-Bedroom is ProcTHOR's commonest door, 21 of 102) |
-| layout | a band holding the hub (a living room flanked by up to two rooms, chosen so the hub is closest to square), a row of rooms on each side of it; each room's area as drawn |
+| layout | a band across the house holding the hub (a living room flanked by 0 to 2 rooms: whichever plan leaves its most elongated room closest to square), a row of rooms on each side of it, each room as large as drawn; an en-suite lies behind its bedroom, or beside it when the row is too shallow |
 | doors | every room touching the hub opens onto it (en-suites excepted); the rest join the spanning tree with ProcTHOR's door counts as weights, never through a bathroom; the hub needs at least 3 doors |
 | hallway objects | iGibson's 5 corridors: chair, chest (Dresser), console table (SideTable), dryer, floor lamp, shelf (ShelvingUnit), washer, pictures, each with its fraction of corridors and count |
 
@@ -629,7 +629,7 @@ class _BranchingGenerator(_Generator):
         best = None
         for k in flank_counts:
             placed, pairs = _arrange(hub_type, hub_area, units, order, k, width, coins)
-            worst = max(max(r.width, r.depth) / min(r.width, r.depth) for _, r in placed)
+            worst = max(max(r.width, r.depth) / max(min(r.width, r.depth), 1e-9) for _, r in placed)
             if best is None or worst < best[0]:
                 best = (worst, placed, pairs)
         _, placed, pairs = best
