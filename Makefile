@@ -8,8 +8,9 @@ PYPROJECTS := $(addsuffix /pyproject.toml,$(PACKAGES))
 CORE := $(VENV)/.installed-core
 STAMP := $(VENV)/.installed
 # pip's own bytecode pass over every installed file (torch, transformers, ...) is most of an
-# install's time; Python compiles each module the first time it is imported instead.
-PIP_INSTALL := $(PIP) install -q --no-compile
+# install's time; Python compiles each module the first time it is imported instead. -qq: errors
+# only (a machine's pip configuration may name package folders that do not exist, one warning each).
+PIP_INSTALL := $(PIP) install -qq --no-compile
 export HF_HUB_OFFLINE := 1
 export TRANSFORMERS_OFFLINE := 1
 
@@ -55,9 +56,9 @@ chromium:
 demo: $(CORE)
 	$(PY) scripts/demo.py
 
-# TEST_JOBS=2: two pytest workers, one test file each at a time (module fixtures built once);
-# about half the time (README, "Tests and benchmarks"). Default: one process.
-TEST_JOBS ?= 0
+# Two pytest workers by default, one test file each at a time (module fixtures built once): about
+# half the time of one process (README, "Tests and benchmarks"); TEST_JOBS=0 runs one process.
+TEST_JOBS ?= 2
 
 test: $(STAMP) redis chromium
 	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadfile
