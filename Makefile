@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
-PACKAGES := libs/lgr-common libs/lgr-cli services/simulator services/perception services/mapper services/ranker services/navigator
+PACKAGES := libs/lgr-common libs/lgr-cli services/simulator services/perception services/mapper services/ranker services/navigator apps/lgr-eval
 PYPROJECTS := $(addsuffix /pyproject.toml,$(PACKAGES)) requirements-dev.txt
 STAMP := $(VENV)/.installed
 export HF_HUB_OFFLINE := 1
@@ -20,7 +20,7 @@ $(STAMP): $(PYPROJECTS) Makefile
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q "torch==2.13.0"
 	$(PIP) install -q $(addprefix -e ,$(PACKAGES)) -r requirements-dev.txt
-	$(PIP) install -q -e "services/mapper[bench]" -e "services/navigator[bench]" -e "libs/lgr-cli[rerun,ray]"
+	$(PIP) install -q -e "services/mapper[bench]" -e "services/navigator[bench]" -e "libs/lgr-cli[rerun]" -e "apps/lgr-eval[ray]"
 	CMAKE_ARGS="-DGGML_NATIVE=OFF -DGGML_AVX=ON -DGGML_AVX2=ON -DGGML_FMA=ON -DGGML_F16C=ON -DGGML_AVX512=OFF" $(PIP) install -q -e "services/ranker[llm]"
 	touch $(STAMP)
 

@@ -28,14 +28,14 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.common import emit, log  # noqa: E402
-from lgr_cli.evaluation.report import bootstrap_ci  # noqa: E402
+from lgr_eval.results.report import bootstrap_ci  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 RUN = """
 import json, sys, tempfile
 from pathlib import Path
 from benchmarks import bench_eval
-from lgr_cli.evaluation.stack import private_env
+from lgr_cli.stack import private_env
 with tempfile.TemporaryDirectory() as tmp:
     results = bench_eval.evaluate(Path(tmp) / "inprocess", "inprocess", private_env())
     # episodes.jsonl is in the order they ran (--jobs 1): the first one started the stack

@@ -21,7 +21,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.common import emit, log  # noqa: E402
-from lgr_cli.evaluation.stack import LocalStack, private_env  # noqa: E402
+from lgr_cli.stack import LocalStack, private_env  # noqa: E402
 from lgr_common import keys  # noqa: E402
 from lgr_common.bus import Bus  # noqa: E402
 from lgr_common.messages import Health  # noqa: E402

@@ -18,7 +18,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.common import emit, log  # noqa: E402
-from lgr_cli.evaluation.stack import LocalStack, private_env  # noqa: E402
+from lgr_cli.stack import LocalStack, private_env  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 HOUSE = REPO / "data" / "houses" / "procthor_kitchen_living_mq8.json"

@@ -27,7 +27,9 @@ os.environ.setdefault("LGR_SIM_MESHES", "false")
 os.environ.setdefault("LGR_SIM_RENDERER", "tiny")
 
 from benchmarks.common import emit, log  # noqa: E402
-from lgr_cli.evaluation.episodes import house_ref, make_tasks, parse_args, sample_inprocess  # noqa: E402
+from lgr_eval.backends.inprocess import sample_inprocess  # noqa: E402
+from lgr_eval.commands.eval import parse_args, plan  # noqa: E402
+from lgr_eval.episodes.plan import house_ref, make_tasks  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 HOUSES = [REPO / "data" / "houses" / f"{name}.json" for name in ("procthor_4room_mq1", "procthor_kitchen_living_mq8")]
@@ -44,7 +46,7 @@ def timed(records) -> tuple[dict, list[float]]:
 
 
 def local(tasks) -> tuple[dict, list[float], float]:
-    from lgr_cli.evaluation.workers import run_parallel
+    from lgr_eval.executors.pool import run_parallel
 
     started = time.perf_counter()
     records, times = timed(run_parallel(tasks, JOBS))
@@ -54,7 +56,7 @@ def local(tasks) -> tuple[dict, list[float], float]:
 def on_ray(tasks) -> tuple[dict, list[float], float, dict]:
     import ray
 
-    from lgr_cli.evaluation import ray_executor
+    from lgr_eval.executors import ray_cluster as ray_executor
 
     started = time.perf_counter()
     report = ray_executor.connect(None, JOBS)
@@ -75,7 +77,7 @@ def main() -> None:
     args = parse_args([*(a for h in HOUSES for a in ("--house", str(h))), "--episodes", str(EPISODES),
                        "--policies", POLICIES, "--seed", "1", "--pictures", "0", "--out", "/tmp/lgr-bench-ray"])
     episodes = asyncio.run(sample_inprocess([house_ref(h, inline=False) for h in HOUSES], EPISODES, 1))
-    tasks = make_tasks(args, episodes)
+    tasks = make_tasks(plan(args), episodes)
     log(f"local pool, --jobs {JOBS}: {len(tasks)} episodes ...")
     local_records, local_times, local_start = local(tasks)
     log(f"ray, {JOBS} CPUs: {len(tasks)} episodes ...")

@@ -20,7 +20,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from lgr_cli.evaluation.stack import LocalStack, private_env  # noqa: E402
+from lgr_cli.stack import LocalStack, private_env  # noqa: E402
 
 HOUSE = REPO / "data" / "houses" / "procthor_kitchen_living_mq8.json"
 

@@ -119,6 +119,6 @@ def processes_with_env(marker: str) -> list[int]:
 def local_stack_env() -> dict[str, str]:
     """Environment for `lgr up` / `lgr status` / `lgr eval` on ports of this test only, marked
     so that the test can find every process it started."""
-    from lgr_cli.evaluation.stack import private_env
+    from lgr_cli.stack import private_env
 
     return {**private_env(), "LGR_TEST_STACK": f"stack-{os.getpid()}-{time.monotonic_ns()}"}

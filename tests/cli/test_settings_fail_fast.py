@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from lgr_cli.evaluation.stack import private_env
+from lgr_cli.stack import private_env
 
 REPO = Path(__file__).resolve().parents[2]
 HOUSE = REPO / "data" / "houses" / "procthor_4room_mq1.json"

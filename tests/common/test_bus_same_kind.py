@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from lgr_cli.evaluation.stack import free_port_block, private_env
+from lgr_cli.stack import free_port_block, private_env
 from lgr_common import keys
 from lgr_common.bus import Bus
 from lgr_common.errors import SettingsError

@@ -28,13 +28,21 @@ PACKAGES = {
     "services/ranker/Dockerfile": ("lgr-ranker", "lgr_ranker.settings:RankerSettings"),
     "services/navigator/Dockerfile": ("lgr-navigator", "lgr_navigator.settings:NavigatorSettings"),
 }
-BUILTIN = {"up", "status", "eval", "router", "certs"}
+APPS = {"services/navigator/Dockerfile": ("lgr-eval", "apps/lgr-eval")}
+"""What an image carries beside its service: the navigator's is also the evaluator's (`lgr eval
+--mode services`)."""
+BUILTIN = {"up", "status", "router", "certs"}
 
 
 def package_of(spec: dict) -> tuple[str, type]:
     package, target = PACKAGES[spec["build"]["dockerfile"]]
     module, _, name = target.partition(":")
     return package, getattr(importlib.import_module(module), name)
+
+
+def image_packages(dockerfile: str) -> set[str]:
+    """The project's packages an image installs beside lgr-common and lgr-cli."""
+    return {PACKAGES[dockerfile][0], *(APPS[dockerfile][:1] if dockerfile in APPS else ())}
 
 
 @cache
@@ -45,7 +53,7 @@ def lgr_help(*words: str) -> str:
     return result.stdout
 
 
-def check_lgr_command(command: list[str], package: str) -> None:
+def check_lgr_command(command: list[str], packages: set[str]) -> None:
     """`lgr <sub> [<sub2>] --opt ...` is a real command of the image and takes those options."""
     assert command[0] == "lgr", command
     words = [w for w in command[1:] if not w.startswith("-")]
@@ -53,7 +61,7 @@ def check_lgr_command(command: list[str], package: str) -> None:
     if sub not in BUILTIN:
         commands = {ep.name: ep for ep in entry_points(group="lgr.commands")}
         assert sub in commands, f"`lgr {sub}` is not a registered command"
-        assert commands[sub].dist.name == package, f"`lgr {sub}` comes from {commands[sub].dist.name}, not {package}"
+        assert commands[sub].dist.name in packages, f"`lgr {sub}` comes from {commands[sub].dist.name}, not {packages}"
     path = [sub]
     if len(words) > 1 and re.search(rf"^\s+{{?[\w,-]*\b{re.escape(words[1])}\b", lgr_help(sub), re.M):
         path.append(words[1])
@@ -62,9 +70,9 @@ def check_lgr_command(command: list[str], package: str) -> None:
         assert option in options, f"`lgr {' '.join(path)}` has no option {option}"
 
 
-def image_requirements(package: str) -> set[str]:
+def image_requirements(*packages: str) -> set[str]:
     """Every distribution an image pulls in: its packages and their requirements, transitively."""
-    todo, seen = ["lgr-common", "lgr-cli", package], set()
+    todo, seen = ["lgr-common", "lgr-cli", *packages], set()
     while todo:
         name = todo.pop().lower().replace("_", "-")
         if name in seen:
@@ -84,10 +92,10 @@ def image_requirements(package: str) -> set[str]:
 @pytest.mark.parametrize("name", sorted(BUILT))
 def test_every_command_is_a_real_entry_point(name):
     spec = BUILT[name]
-    package, _ = package_of(spec)
-    check_lgr_command(argv(spec["command"]), package)
+    packages = image_packages(spec["build"]["dockerfile"])
+    check_lgr_command(argv(spec["command"]), packages)
     default = dockerfile_command(REPO / spec["build"]["dockerfile"], "CMD")
-    check_lgr_command(default, package)
+    check_lgr_command(default, packages)
 
 
 @pytest.mark.parametrize("name", sorted(BUILT))
@@ -135,7 +143,7 @@ def test_every_healthcheck_targets_a_real_endpoint(name):
         # Reads the heartbeat the container's own process publishes (live: test_compose_live).
         assert test[1:4] == ["lgr", "status", "--service"] and "--here" in test
         assert test[4] == heartbeat_name(command)
-        check_lgr_command(test[1:], package_of(spec)[0])
+        check_lgr_command(test[1:], image_packages(spec["build"]["dockerfile"]))
     else:
         # HTTP: the path is a route of the API the command serves, on the port it serves.
         url = re.search(r"http://127\.0\.0\.1:(\d+)(/\w+)", " ".join(test)).groups()
@@ -158,7 +166,8 @@ def test_dockerfiles_are_slim_non_root_and_install_only_their_service():
         assert text.startswith("# ") and "FROM python:3.11-slim" in text
         assert re.search(r"^USER (?!root)\w+", text, re.M), f"{dockerfile} runs as root"
         copied = set(re.findall(r"^COPY (\S+)", text, re.M))
-        assert copied == {"libs/lgr-common", "libs/lgr-cli", dockerfile.rsplit("/", 1)[0]}, copied
+        apps = {APPS[dockerfile][1]} if dockerfile in APPS else set()
+        assert copied == {"libs/lgr-common", "libs/lgr-cli", dockerfile.rsplit("/", 1)[0], *apps}, copied
         assert "HEALTHCHECK" in text
         assert dockerfile_command(REPO / dockerfile, "HEALTHCHECK")
 
@@ -168,7 +177,7 @@ def test_dockerfiles_are_slim_non_root_and_install_only_their_service():
 def test_only_the_model_images_carry_torch(dockerfile):
     """torch is in the ranker's image (embedding and llm backends) and the perception's (the
     `learned` detector), installed there as the CPU build; nowhere else."""
-    requirements = image_requirements(PACKAGES[dockerfile][0])
+    requirements = image_requirements(*image_packages(dockerfile))
     assert "torch" not in requirements and "lgr-ranker" not in requirements
     assert "torch" in image_requirements("lgr-ranker") and "torch" in image_requirements("lgr-perception")
     assert "lgr-ranker" not in image_requirements("lgr-perception")

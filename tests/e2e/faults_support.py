@@ -15,7 +15,7 @@ from lgr_common.bus import Bus
 from lgr_common.messages import Health
 from lgr_common.settings import LgrSettings
 
-from lgr_cli.evaluation.stack import LocalStack, private_env
+from lgr_cli.stack import LocalStack, private_env
 
 REPO = Path(__file__).resolve().parents[2]
 HOUSE = REPO / "data" / "houses" / "procthor_kitchen_living_mq8.json"

@@ -10,8 +10,8 @@ import json
 import numpy as np
 import pytest
 import torch
-from lgr_cli.evaluation import perception_dataset
-from lgr_cli.evaluation.perception import average_precision
+from lgr_eval.studies import perception_dataset
+from lgr_eval.studies.perception import average_precision
 from lgr_common.messages import HouseRef
 from lgr_common.geometry import angle_diff_deg
 from lgr_common.vocabulary import LABELS, TARGET_TYPES
@@ -76,8 +76,10 @@ def test_report_houses_are_never_trained_on(tmp_path):
 
 
 def test_the_cli_refuses_generated_report_seeds(tmp_path, capsys):
+    from lgr_eval.commands.perception import dataset_main
+
     with pytest.raises(SystemExit) as stop:
-        perception_dataset.main(["--generated", "20-22", "--out", str(tmp_path)])
+        dataset_main(["--generated", "20-22", "--out", str(tmp_path)])
     assert stop.value.code == 2 and "seeds [21, 22] make report houses" in capsys.readouterr().err
     assert perception_dataset.parse_seeds("100-102,7") == [100, 101, 102, 7]
 

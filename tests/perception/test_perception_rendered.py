@@ -4,7 +4,7 @@ setting localises every object on its footprint, and recall falls with range by 
 from __future__ import annotations
 
 import pytest
-from lgr_cli.evaluation.perception import evaluate
+from lgr_eval.studies.perception import evaluate
 from lgr_perception import PerceptionConfig, noise_preset
 from lgr_simulator.simulator import Simulator
 

@@ -15,18 +15,16 @@ BUILTINS: dict[str, tuple[str, str]] = {
     "status": ("lgr_cli.status:main", "one line per service from its heartbeat; exit 0 when all are healthy"),
     "router": ("lgr_cli.router:main", "the Zenoh router of a deployment (TLS, users, access control from settings)"),
     "certs": ("lgr_cli.certs:main", "make a local CA, certificates, passwords and secrets for a secure deployment"),
-    "eval": ("lgr_cli.evaluation.episodes:main", "run ObjectNav episodes and write results.json and summary.md"),
-    "eval-ranker": ("lgr_cli.evaluation.ranking_quality:main", "log ranking requests with the oracle's order; score ranker variants offline"),
-    "perception eval": ("lgr_cli.evaluation.perception:main", "detection quality against the simulator's ground truth"),
-    "perception dataset": ("lgr_cli.evaluation.perception_dataset:main",
-                           "rendered views with masks and labels (tuning and generated houses) for training"),
-    "perception train": ("lgr_perception.learned.cli:main", "train the `learned` detector on a dataset"),
-    "record": ("lgr_cli.bag:record_main", "record the bus into an MCAP file (Foxglove opens it)"),
-    "replay": ("lgr_cli.bag:replay_main", "publish an MCAP recording again, at its pace or as fast as possible"),
-    "contact-sheet": ("lgr_cli.evaluation.contact_sheet:main", "a PNG per viewpoint of a recording: 8 views, detections, ranking"),
-    "rerun": ("lgr_cli.rerun_view:main", "everything on the bus into Rerun, live (lgr up --rerun starts it)"),
+    "record": ("lgr_cli.observe.bag:record_main", "record the bus into an MCAP file (Foxglove opens it)"),
+    "replay": ("lgr_cli.observe.bag:replay_main", "publish an MCAP recording again, at its pace or as fast as possible"),
+    "contact-sheet": ("lgr_cli.observe.contact_sheet:main", "a PNG per viewpoint of a recording: 8 views, detections, ranking"),
+    "rerun": ("lgr_cli.observe.rerun_view:main", "everything on the bus into Rerun, live (lgr up --rerun starts it)"),
 }
-"""Commands that combine several services (evaluations) live here, not in any one service."""
+"""The launcher's own commands and the bus tools (`lgr_cli.observe`). Everything else is registered
+under the `lgr.commands` entry points by the package that owns it: each service its own, and the
+evaluation (`apps/lgr-eval`: `eval`, `eval-ranker`, `perception eval|dataset`) its commands, so the
+launcher imports none of them. A registered name of two words (`perception eval`) is a command
+and its subcommand, looked up before the one-word command (`perception`)."""
 
 
 def _load(target: str) -> Callable[[list[str]], object]:
@@ -40,11 +38,13 @@ def _registered() -> dict[str, object]:
 
 def _usage() -> str:
     lines = [f"usage: lgr <command> [args]   (lgr {__version__})", "", "commands:"]
+    registered = _registered()
+    width = max(map(len, [*BUILTINS, *registered]))
     for name, (_, text) in BUILTINS.items():
-        lines.append(f"  {name:<12} {text}")
-    for name, ep in sorted(_registered().items()):
+        lines.append(f"  {name:<{width}} {text}")
+    for name, ep in sorted(registered.items()):
         if name not in BUILTINS:
-            lines.append(f"  {name:<12} from {ep.value.split(':')[0].split('.')[0]}")  # type: ignore[attr-defined]
+            lines.append(f"  {name:<{width}} from {ep.value.split(':')[0].split('.')[0]}")  # type: ignore[attr-defined]
     return "\n".join(lines)
 
 
@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> None:
     try:
         result = _run(argv)
     except SettingsError as exc:  # a wrong LGR_* setting, or one that does not work: one line, no traceback
-        command = " ".join(argv[:2]) if " ".join(argv[:2]) in BUILTINS else argv[0]
+        command = " ".join(argv[:2]) if " ".join(argv[:2]) in {*BUILTINS, *_registered()} else argv[0]
         print(f"lgr {command}: invalid setting {exc.message}", file=sys.stderr)
         sys.exit(2)
     if isinstance(result, int):
@@ -68,12 +68,13 @@ def main(argv: list[str] | None = None) -> None:
 
 def _run(argv: list[str]) -> object:
     command, rest = argv[0], argv[1:]
-    if " ".join(argv[:2]) in BUILTINS:
+    registered = _registered()
+    if " ".join(argv[:2]) in BUILTINS or " ".join(argv[:2]) in registered:
         command, rest = " ".join(argv[:2]), argv[2:]
     if command in BUILTINS:
         run = _load(BUILTINS[command][0])
     else:
-        ep = _registered().get(command)
+        ep = registered.get(command)
         if ep is None:
             print(f"lgr: unknown command {command!r}\n\n{_usage()}", file=sys.stderr)
             sys.exit(2)

@@ -1,0 +1,1 @@
+"""Evaluation-only rankers (ground truth, chance) and the variants that name them."""

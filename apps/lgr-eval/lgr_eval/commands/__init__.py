@@ -1,0 +1,1 @@
+"""`lgr` commands of the evaluation: argument parsing only."""

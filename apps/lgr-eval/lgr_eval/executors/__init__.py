@@ -1,0 +1,1 @@
+"""Where episodes run (executors/base.py: the protocol)."""

@@ -1,0 +1,1 @@
+"""Measures only the evaluation can take (it knows the ground truth)."""

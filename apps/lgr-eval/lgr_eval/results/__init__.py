@@ -1,0 +1,1 @@
+"""results.json, summary.md and the map pictures."""

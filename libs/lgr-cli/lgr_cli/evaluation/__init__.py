@@ -1,1 +1,0 @@
-"""Evaluations that combine several services: episodes (`lgr eval`) and perception quality."""
