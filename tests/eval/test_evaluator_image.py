@@ -39,7 +39,7 @@ def test_the_services_mode_path_imports_no_other_service_package(tmp_path):
         recording = EvalRecording(None, Path({str(tmp_path / "run.mcap")!r}))
 
         async def build():
-            chosen = executor(args, recording)
+            chosen = executor(plan(args), "services", recording)
             assert len(chosen.robots) == 2 and chosen.retry, chosen
             await chosen.aclose()
 

@@ -222,17 +222,17 @@ def plan(args: argparse.Namespace) -> Plan:
                 recycle_every=args.recycle_every, ray=ray)
 
 
-def executor(args: argparse.Namespace, recording: EvalRecording | None) -> Executor:
+def executor(plan: Plan, mode: str, recording: EvalRecording | None) -> Executor:
     """The executor of `--mode` and `--executor` (built in the running loop: a bus opens there)."""
-    if args.mode == "services":
+    if mode == "services":
         from lgr_eval.executors import inline
 
-        return inline.services(args.jobs, recording)
-    if args.executor == "ray":
+        return inline.services(plan.jobs, recording)
+    if plan.ray is not None:
         from lgr_eval.executors.ray_cluster import RayCluster
 
-        return RayCluster(plan(args).ray)
-    if args.jobs == 1:
+        return RayCluster(plan.ray)
+    if plan.jobs == 1:
         from lgr_eval.executors import inline
 
         return inline.in_process(recording)
@@ -241,16 +241,14 @@ def executor(args: argparse.Namespace, recording: EvalRecording | None) -> Execu
     return Pool()
 
 
-async def run(args: argparse.Namespace, progress: Progress,
-              recording: EvalRecording | None) -> tuple[list[Path], dict]:
+async def run(plan: Plan, mode: str, progress: Progress, recording: EvalRecording | None) -> tuple[list[Path], dict]:
     """Sample, then run every episode not yet journaled; returns the houses that ran and what
     the executor reported (with the houses skipped), for the meta."""
-    the_plan = plan(args)
-    chosen = executor(args, recording)
+    chosen = executor(plan, mode, recording)
     try:
-        sampled = await chosen.sample(the_plan)
-        tasks = progress.start(make_tasks(the_plan, sampled.episodes))
-        extra = await chosen.run(the_plan, tasks, progress)
+        sampled = await chosen.sample(plan)
+        tasks = progress.start(make_tasks(plan, sampled.episodes))
+        extra = await chosen.run(plan, tasks, progress)
     finally:
         await chosen.aclose()
     return sampled.houses, {**extra, **({"skipped_houses": sampled.skipped} if sampled.skipped else {})}
@@ -286,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.rerun is not None or args.record is not None:
         recording = EvalRecording(args.rerun, args.record)
     try:
-        houses, extra = asyncio.run(run(args, progress, recording))
+        houses, extra = asyncio.run(run(plan(args), args.mode, progress, recording))
     except LgrError as exc:
         print(f"lgr eval: {exc.message}", file=sys.stderr)
         return 1
