@@ -13,7 +13,8 @@ import logging
 from dataclasses import dataclass
 
 from lgr_navigator.config import NavigatorConfig
-from lgr_navigator.policies import PolicyContext, ReachableFrontier, SubgoalPolicy
+from lgr_navigator.policies import PolicyContext, SubgoalPolicy
+from lgr_navigator.vocabulary import ReachableFrontier
 
 log = logging.getLogger(__name__)
 

@@ -19,7 +19,7 @@ from lgr_common.geometry import GridFrame
 from lgr_common.messages import CellState, MapState
 
 from lgr_navigator.config import NavigatorConfig
-from lgr_navigator.planning import Cell
+from lgr_navigator.vocabulary import Cell
 
 
 @lru_cache(maxsize=32)

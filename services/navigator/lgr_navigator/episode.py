@@ -45,8 +45,9 @@ from lgr_common.messages.navigation import StopReason
 from lgr_common.robot import bumper_contact
 
 from lgr_navigator.config import NavigatorConfig
-from lgr_navigator.navigator import Navigator, Subgoal, truncate
+from lgr_navigator.navigator import Navigator, truncate
 from lgr_navigator.policies import make_policy
+from lgr_navigator.vocabulary import Subgoal
 
 log = logging.getLogger(__name__)
 
@@ -185,7 +186,7 @@ async def _loop(episode: _Episode, navigator: Navigator, sim: SimulatorPort, map
                 return decision.stop
             assert decision.subgoal is not None
             before = (captured.pose.x, captured.pose.z)
-            arrival = await _drive(episode, navigator, decision.subgoal, sim, mapper, config)
+            arrival = await _drive(episode, navigator, state, decision.subgoal, sim, mapper, config)
             if arrival is Arrival.TARGET:
                 return "target_reached"
             if episode.budget_left_m() <= 1e-6:
@@ -213,9 +214,9 @@ async def _map_of(episode_id: str, viewpoint: int, sim: SimulatorPort, mapper: M
             (await sim.capture(CaptureCommand(episode_id=episode_id, viewpoint=viewpoint))).raise_for_error()
 
 
-async def _drive(episode: _Episode, navigator: Navigator, subgoal: Subgoal, sim: SimulatorPort,
+async def _drive(episode: _Episode, navigator: Navigator, state: MapState, subgoal: Subgoal, sim: SimulatorPort,
                  mapper: MapperPort, config: NavigatorConfig) -> Arrival:
-    """Drive towards `subgoal`, replanning after each bumper stop."""
+    """Drive towards `subgoal`, replanning on the viewpoint's map (`state`) after each bumper stop."""
     command = episode.command
     replans = 0
     while True:
@@ -247,7 +248,7 @@ async def _drive(episode: _Episode, navigator: Navigator, subgoal: Subgoal, sim:
         replans += 1
         log.info("bumper stop at (%.2f, %.2f); replan #%d", contact[0], contact[1], replans)
         if replans <= config.max_replans:
-            decision = navigator.replan(subgoal, moved.pose)
+            decision = navigator.replan(state, subgoal, moved.pose)
         else:
             decision = navigator.give_up(subgoal)
         if decision.unreachable:

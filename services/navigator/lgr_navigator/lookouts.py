@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from lgr_navigator.planning import Cell
-from lgr_navigator.reach import XZ, ReachMap
+from lgr_navigator.reach import ReachMap
+from lgr_navigator.vocabulary import XZ, Cell
 
 
 class Lookouts:

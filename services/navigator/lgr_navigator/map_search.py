@@ -97,7 +97,7 @@ class MapSearch:
     remembered: list[RememberedObject] = field(default_factory=list)
     """Every confident place at the start (what `supports` compares detections with)."""
     sighted: tuple[float, float] | None = None
-    """A lookout chosen on the map (`Navigator._sighted_lookout`: a reachable cell from which
+    """A lookout chosen on the map (`ReachMap.nearest_in_sight`: a reachable cell from which
     the place is in sight), used instead of the camera-side point while set."""
 
     @classmethod

@@ -17,15 +17,15 @@ what the subgoal policies need; A* serves single-goal replans.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numba
 import numpy as np
 
 from lgr_common.errors import GoalOccupied, NoPathFound, PlanningError, StartOccupied
 
+from lgr_navigator.vocabulary import Cell, Path
+
 SQRT2 = math.sqrt(2.0)
-Cell = tuple[int, int]
 
 # Neighbour moves: the four straight ones first, then the diagonals.
 _DR = np.array([-1, 1, 0, 0, -1, -1, 1, 1], dtype=np.int64)
@@ -130,19 +130,6 @@ def _trace(parent, cols, goal):
         path[i, 1] = node % cols
         node = parent[node]
     return path
-
-
-@dataclass(frozen=True)
-class Path:
-    """A planned path: cells (N, 2) int32 (row, col) from start to goal, and its cost-weighted
-    octile length in cells (equal to the geometric length when every cost is 1)."""
-
-    cells: np.ndarray
-    cost: float
-
-    @property
-    def goal(self) -> Cell:
-        return int(self.cells[-1, 0]), int(self.cells[-1, 1])
 
 
 class DistanceField:

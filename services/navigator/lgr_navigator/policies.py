@@ -24,22 +24,10 @@ from typing import Protocol
 import numpy as np
 
 from lgr_common.geometry import angle_diff_deg, heading_of
-from lgr_common.messages import Frontier, ViewpointRanking
+from lgr_common.messages import ViewpointRanking
 
 from lgr_navigator.config import NavigatorConfig
-from lgr_navigator.planning import Cell
-
-
-@dataclass(frozen=True)
-class ReachableFrontier:
-    """A reachable frontier and how to get there."""
-
-    frontier: Frontier
-    goal: Cell
-    """The cell the robot drives to (the frontier's representative, or its nearest reachable cell)."""
-    goal_xz: tuple[float, float]
-    distance_m: float
-    """A* path length from the robot to `goal`."""
+from lgr_navigator.vocabulary import ReachableFrontier
 
 
 @dataclass(frozen=True)

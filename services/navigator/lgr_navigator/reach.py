@@ -3,14 +3,14 @@
 A `ReachMap` is the cost map of this viewpoint (the inflated grid plus the episode's bumper
 contacts) and one Dijkstra field from the robot's cell; every question asked of it (which
 frontiers are reachable, the nearest reachable cell near a point, the frontier that best
-approaches a point, where on a path to stop short) is answered without changing anything.
+approaches a point, where on a path to stop short, where a place is in sight from) is answered
+without changing anything.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
@@ -19,22 +19,9 @@ from lgr_common.messages import Frontier, MapState
 
 from lgr_navigator.config import NavigatorConfig
 from lgr_navigator.costmap import CostMap, disk_cells
-from lgr_navigator.planning import Cell, DistanceField, GridPlanner, Path, simplify
-from lgr_navigator.policies import ReachableFrontier
-
-XZ = tuple[float, float]
-SubgoalKind = Literal["frontier", "target", "verify", "approach", "lookout", "recall"]
-
-
-@dataclass(frozen=True)
-class Subgoal:
-    kind: SubgoalKind
-    goal: Cell
-    goal_xz: tuple[float, float]
-    path: Path
-    waypoints: list[tuple[float, float]]
-    """World (x, z) points to drive through, the robot's position excluded."""
-    frontier_id: int | None = None
+from lgr_navigator.map_search import in_sight_from
+from lgr_navigator.planning import DistanceField, GridPlanner, simplify
+from lgr_navigator.vocabulary import XZ, Cell, Path, ReachableFrontier, Subgoal, SubgoalKind
 
 
 def subgoal_along(costmap: CostMap, kind: SubgoalKind, goal: Cell, path: Path | PlanningError,
@@ -142,3 +129,26 @@ class ReachMap:
         # A prefix of a shortest path is the shortest path to its end: same field, same cells.
         goal = (int(subgoal.path.cells[close[0], 0]), int(subgoal.path.cells[close[0], 1]))
         return self.subgoal("verify", goal)
+
+    def nearest_in_sight(self, place_xz: XZ, extent_m: float, min_m: float, max_m: float,
+                         grid: np.ndarray) -> Cell | None:
+        """The reachable cell nearest the robot between `min_m` (plus the place's extent) and
+        `max_m` from `place_xz` from which the place is in sight on the map's `grid`; None when
+        none is (yet)."""
+        frame = self.costmap.frame
+        rows, cols = disk_cells(frame, place_xz[0], place_xz[1], max_m)
+        if not len(rows):
+            return None
+        xs, zs = frame.to_world(rows, cols)
+        costs = self.distances.dist[rows, cols]
+        keep = np.isfinite(costs) & (np.hypot(xs - place_xz[0], zs - place_xz[1]) >= min_m + extent_m)
+        if not keep.any():
+            return None
+        candidates = np.flatnonzero(keep)
+        seen = in_sight_from(grid, frame, np.stack([xs[candidates], zs[candidates]], axis=1), place_xz,
+                             extent_m + 0.1)
+        if not seen.any():
+            return None
+        sighted = candidates[seen]
+        i = sighted[int(np.argmin(costs[sighted]))]
+        return int(rows[i]), int(cols[i])

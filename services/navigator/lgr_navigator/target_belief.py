@@ -14,7 +14,7 @@ import math
 from lgr_common.messages import FoundBy, ObjectInstance
 
 from lgr_navigator.config import NavigatorConfig
-from lgr_navigator.reach import XZ
+from lgr_navigator.vocabulary import XZ
 
 log = logging.getLogger(__name__)
 
