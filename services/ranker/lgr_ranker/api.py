@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import hmac
 import logging
 import time
 from collections.abc import AsyncIterator
@@ -33,6 +32,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from lgr_common.errors import BackendError, ErrorCode, ErrorInfo
 from lgr_common.messages.ranking import RankRequest, RankResponse
 from lgr_common.metrics import Counters
+from lgr_common.rest import BearerToken, health_router
 
 from lgr_ranker import __version__
 from lgr_ranker.core import Ranker
@@ -151,6 +151,7 @@ def create_app(settings: RankerSettings | None = None, *, counters: Counters | N
                        "inline_fallbacks": "Rankings done inline because Redis was unreachable"}.items():
         counters.describe(name, text)
     token = settings.ranker_auth_token.get_secret_value() if settings.ranker_auth_token else None
+    bearer = BearerToken(token, on_refused=lambda: counters.inc("unauthorized_requests"))
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -181,11 +182,6 @@ def create_app(settings: RankerSettings | None = None, *, counters: Counters | N
         counters.inc("invalid_requests")
         return await request_validation_exception_handler(request, exc)
 
-    @app.exception_handler(_Unauthorised)
-    async def unauthorised(request: Request, exc: _Unauthorised) -> JSONResponse:
-        return JSONResponse({"detail": "missing or wrong bearer token"}, status_code=401,
-                            headers={"WWW-Authenticate": "Bearer"})
-
     @app.exception_handler(Unavailable)
     async def unavailable(request: Request, exc: Unavailable) -> JSONResponse:
         retry = max(1, round(exc.retry_after_s))
@@ -207,7 +203,7 @@ def create_app(settings: RankerSettings | None = None, *, counters: Counters | N
         started = time.perf_counter()
         state: RankerState = request.app.state.ranker_state
         if state.token is not None:
-            authorise(state, request.headers.get("authorization", ""))
+            bearer.check(request.headers.get("authorization"))
         response = await _rank(state, body)
         response.latency_ms = round((time.perf_counter() - started) * 1000.0, 3)
         # Serialised here, once: the model is already valid, so FastAPI's response_model pass
@@ -215,9 +211,7 @@ def create_app(settings: RankerSettings | None = None, *, counters: Counters | N
         wire = response.to_json() if isinstance(response, RankerResponse) else response.model_dump_json()
         return Response(wire, media_type="application/json")
 
-    @app.get("/healthz", summary="Liveness: the process answers")
-    async def healthz() -> dict[str, str]:
-        return {"status": "ok"}
+    app.include_router(health_router())
 
     @app.get("/readyz", summary="Readiness: the backend is loaded (inline) or the queue is reachable",
              responses={503: {"description": "Not ready yet"}})
@@ -236,22 +230,11 @@ def create_app(settings: RankerSettings | None = None, *, counters: Counters | N
     return app
 
 
-class _Unauthorised(Exception):
-    pass
-
-
 def state_of(request: Request) -> RankerState:
     return request.app.state.ranker_state
 
 
 State = Annotated[RankerState, Depends(state_of)]
-
-
-def authorise(state: RankerState, header: str) -> None:
-    scheme, _, given = header.partition(" ")
-    if scheme.lower() != "bearer" or not hmac.compare_digest(given.strip().encode(), (state.token or "").encode()):
-        state.counters.inc("unauthorized_requests")
-        raise _Unauthorised()
 
 
 async def _become_ready(state: RankerState) -> None:

@@ -15,18 +15,17 @@ request needs `Authorization: Bearer <token>` (401 otherwise).
 
 from __future__ import annotations
 
-import hmac
-
 import io
 from typing import Annotated, Literal
 
 import numpy as np
-from fastapi import Depends, FastAPI, Header, HTTPException, Query
+from fastapi import Depends, FastAPI, HTTPException, Query
 from fastapi.responses import Response
 from PIL import Image
 
 from lgr_common.messages import Qom, QomQuery, RecallQuery, RecallResult
 from lgr_common.messages.memory import SiteId
+from lgr_common.rest import BearerToken, health_router
 
 from lgr_mapper.mrid.database import Mrid
 
@@ -36,13 +35,8 @@ TypeParam = Annotated[str, Query(min_length=1, max_length=100, description='"toi
 def create_app(mrid: Mrid, token: str | None = None) -> FastAPI:
     app = FastAPI(title="LGR MRID", version="1", description=__doc__)
 
-    def authorised(authorization: Annotated[str | None, Header()] = None) -> None:
-        if token is not None and not hmac.compare_digest((authorization or "").encode(), f"Bearer {token}".encode()):
-            raise HTTPException(401, "missing or wrong bearer token", headers={"WWW-Authenticate": "Bearer"})
-
-    @app.get("/healthz")
-    async def healthz() -> dict:
-        return {"status": "ok"}
+    authorised = BearerToken(token)
+    app.include_router(health_router())
 
     @app.get("/v1/sites/{site}/objects", response_model=RecallResult, dependencies=[Depends(authorised)])
     async def objects(site: SiteId, type: TypeParam,
