@@ -37,6 +37,12 @@ x-env: &env
   LGR_ROBOT_ID: ${LGR_ROBOT_ID}
   LGR_LOG_LEVEL: ${LGR_LOG_LEVEL}
 
+# One Dockerfile for every image (./Dockerfile); the build arguments say which service it carries.
+x-navigator-image: &navigator-image          # also the router's and the evaluator's (apps/lgr-eval)
+  {context: ., args: {SERVICE: navigator, APP: apps/lgr-eval}}
+x-ranker-image: &ranker-image                 # the API (its default command) and the workers
+  {context: ., args: {SERVICE: ranker, TORCH: "torch==2.13.0", COMMAND: "ranker api --host 0.0.0.0 --port 8751"}}
+
 x-health: &health
   interval: 10s
   timeout: 10s
@@ -45,7 +51,7 @@ x-health: &health
 
 services:
   zenoh:                                      # zenoh-python in router mode, configured like a service
-    build: {context: ., dockerfile: services/navigator/Dockerfile}
+    build: *navigator-image
     command: ["lgr", "router"]
     env_file: [secrets/router.env]
     environment:
@@ -75,7 +81,7 @@ services:
 
   simulator:
     <<: *service
-    build: {context: ., dockerfile: services/simulator/Dockerfile}
+    build: {context: ., args: {SERVICE: simulator, APT: "libgl1 libegl1"}}
     command: ["lgr", "simulator"]
     env_file: [secrets/simulator.env]      # LGR_ZENOH_USER, LGR_ZENOH_PASSWORD
     environment:
@@ -88,7 +94,7 @@ services:
 
   perception:
     <<: *service
-    build: {context: ., dockerfile: services/perception/Dockerfile}
+    build: {context: ., args: {SERVICE: perception, TORCH: "torch==2.13.0"}}
     command: ["lgr", "perception"]
     env_file: [secrets/perception.env]      # LGR_ZENOH_USER, LGR_ZENOH_PASSWORD
     environment:
@@ -101,7 +107,7 @@ services:
 
   mapper:
     <<: *service
-    build: {context: ., dockerfile: services/mapper/Dockerfile}
+    build: {context: ., args: {SERVICE: mapper}}
     command: ["lgr", "mapper"]
     env_file: [secrets/mapper.env]      # LGR_ZENOH_USER, LGR_ZENOH_PASSWORD, LGR_RANKER_AUTH_TOKEN
     environment:
@@ -120,7 +126,7 @@ services:
 
   ranker-api:
     <<: *service
-    build: {context: ., dockerfile: services/ranker/Dockerfile}
+    build: *ranker-image
     command: ["lgr", "ranker", "api", "--host", "0.0.0.0", "--port", "8751"]
     env_file: [secrets/ranker.env]      # LGR_ZENOH_USER, LGR_ZENOH_PASSWORD, LGR_RANKER_AUTH_TOKEN
     environment:
@@ -138,7 +144,7 @@ services:
 
   ranker-worker:                              # scalable: no container name, no host port
     <<: *service
-    build: {context: ., dockerfile: services/ranker/Dockerfile}
+    build: *ranker-image
     command: ["lgr", "ranker", "worker"]
     env_file: [secrets/ranker.env]      # LGR_ZENOH_USER, LGR_ZENOH_PASSWORD, LGR_RANKER_AUTH_TOKEN
     environment:
@@ -155,7 +161,7 @@ services:
 
   navigator:
     <<: *service
-    build: {context: ., dockerfile: services/navigator/Dockerfile}
+    build: *navigator-image
     command: ["lgr", "navigator"]
     env_file: [secrets/navigator.env]      # LGR_ZENOH_USER, LGR_ZENOH_PASSWORD
     environment:
@@ -167,7 +173,7 @@ services:
       test: ["CMD", "lgr", "status", "--service", "navigator", "--here", "--wait", "5"]
 
   evaluator:                                  # one evaluation through the services, then exits
-    build: {context: ., dockerfile: services/navigator/Dockerfile}
+    build: *navigator-image
     command: ["sh", "-c", "exec lgr eval --mode services --house \"$$EVAL_HOUSE\" --episodes \"$$EVAL_EPISODES\" --policies \"$$EVAL_POLICIES\" --seed \"$$EVAL_SEED\" --jobs \"$$EVAL_JOBS\" --out /results"]
     env_file: [secrets/evaluator.env]      # LGR_ZENOH_USER, LGR_ZENOH_PASSWORD
     environment:

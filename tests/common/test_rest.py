@@ -9,12 +9,12 @@ import httpx
 import pytest
 from fastapi import Depends, FastAPI, Header
 
-from lgr_common.rest import UNAUTHORISED, BearerToken, health_router
+from lgr_common.rest import UNAUTHORISED, BearerToken, add_healthz
 
 
 def app_with(bearer: BearerToken) -> FastAPI:
     app = FastAPI()
-    app.include_router(health_router())
+    add_healthz(app)
 
     @app.get("/as-dependency", dependencies=[Depends(bearer)])
     async def guarded() -> dict:

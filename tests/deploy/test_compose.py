@@ -10,6 +10,7 @@ import re
 import subprocess
 import sys
 from functools import cache
+from pathlib import Path
 from importlib.metadata import distribution, entry_points
 
 import pytest
@@ -20,29 +21,45 @@ COMPOSE = load("docker-compose.yml")
 SERVICES = COMPOSE["services"]
 BUILT = {name: spec for name, spec in SERVICES.items() if "build" in spec}
 
-# The package a Dockerfile installs beside lgr-common and lgr-cli, and its settings class.
-PACKAGES = {
-    "services/simulator/Dockerfile": ("lgr-simulator", "lgr_simulator.settings:SimulatorSettings"),
-    "services/perception/Dockerfile": ("lgr-perception", "lgr_perception.settings:PerceptionSettings"),
-    "services/mapper/Dockerfile": ("lgr-mapper", "lgr_mapper.settings:MapperSettings"),
-    "services/ranker/Dockerfile": ("lgr-ranker", "lgr_ranker.settings:RankerSettings"),
-    "services/navigator/Dockerfile": ("lgr-navigator", "lgr_navigator.settings:NavigatorSettings"),
+DOCKERFILE = REPO / "Dockerfile"
+"""One Dockerfile for every image; a service's build arguments say what it carries."""
+# The settings class of the service an image carries (build argument SERVICE).
+SETTINGS = {
+    "simulator": "lgr_simulator.settings:SimulatorSettings",
+    "perception": "lgr_perception.settings:PerceptionSettings",
+    "mapper": "lgr_mapper.settings:MapperSettings",
+    "ranker": "lgr_ranker.settings:RankerSettings",
+    "navigator": "lgr_navigator.settings:NavigatorSettings",
 }
-APPS = {"services/navigator/Dockerfile": ("lgr-eval", "apps/lgr-eval")}
-"""What an image carries beside its service: the navigator's is also the evaluator's (`lgr eval
---mode services`)."""
 BUILTIN = {"up", "status", "router", "certs"}
 
 
+def build_args(spec: dict) -> dict[str, str]:
+    return {k: str(v) for k, v in spec["build"].get("args", {}).items()}
+
+
 def package_of(spec: dict) -> tuple[str, type]:
-    package, target = PACKAGES[spec["build"]["dockerfile"]]
-    module, _, name = target.partition(":")
-    return package, getattr(importlib.import_module(module), name)
+    service = build_args(spec)["SERVICE"]
+    module, _, name = SETTINGS[service].partition(":")
+    return f"lgr-{service}", getattr(importlib.import_module(module), name)
 
 
-def image_packages(dockerfile: str) -> set[str]:
-    """The project's packages an image installs beside lgr-common and lgr-cli."""
-    return {PACKAGES[dockerfile][0], *(APPS[dockerfile][:1] if dockerfile in APPS else ())}
+def image_packages(spec: dict) -> set[str]:
+    """The project's packages an image installs beside lgr-common and lgr-cli: its service's and
+    its app's (the navigator's image is also the evaluator's)."""
+    args = build_args(spec)
+    app = args.get("APP")
+    return {f"lgr-{args['SERVICE']}", *([Path(app).name] if app else [])}
+
+
+def image_default(spec: dict, instruction: str) -> list[str]:
+    """The Dockerfile's CMD (or HEALTHCHECK) as the image of `spec` runs it: its `sh -c` with the
+    image's environment (IMAGE_SERVICE, IMAGE_COMMAND) expanded."""
+    args = build_args(spec)
+    env = {"IMAGE_SERVICE": args["SERVICE"], "IMAGE_COMMAND": args.get("COMMAND") or args["SERVICE"]}
+    command = dockerfile_command(DOCKERFILE, instruction)
+    assert command is not None and command[:2] == ["sh", "-c"], command
+    return argv(["sh", "-c", re.sub(r'"?\$(\w+)"?', lambda m: env[m[1]], command[2])])
 
 
 @cache
@@ -92,10 +109,10 @@ def image_requirements(*packages: str) -> set[str]:
 @pytest.mark.parametrize("name", sorted(BUILT))
 def test_every_command_is_a_real_entry_point(name):
     spec = BUILT[name]
-    packages = image_packages(spec["build"]["dockerfile"])
+    packages = image_packages(spec)
     check_lgr_command(argv(spec["command"]), packages)
-    default = dockerfile_command(REPO / spec["build"]["dockerfile"], "CMD")
-    check_lgr_command(default, packages)
+    check_lgr_command(image_default(spec, "CMD"), packages)
+    check_lgr_command(image_default(spec, "HEALTHCHECK"), packages)
 
 
 @pytest.mark.parametrize("name", sorted(BUILT))
@@ -143,7 +160,7 @@ def test_every_healthcheck_targets_a_real_endpoint(name):
         # Reads the heartbeat the container's own process publishes (live: test_compose_live).
         assert test[1:4] == ["lgr", "status", "--service"] and "--here" in test
         assert test[4] == heartbeat_name(command)
-        check_lgr_command(test[1:], image_packages(spec["build"]["dockerfile"]))
+        check_lgr_command(test[1:], image_packages(spec))
     else:
         # HTTP: the path is a route of the API the command serves, on the port it serves.
         url = re.search(r"http://127\.0\.0\.1:(\d+)(/\w+)", " ".join(test)).groups()
@@ -160,28 +177,36 @@ def heartbeat_name(command: list[str]) -> str:
         tuple(command[:3]), command[1])
 
 
-def test_dockerfiles_are_slim_non_root_and_install_only_their_service():
-    for dockerfile, (package, _) in PACKAGES.items():
-        text = (REPO / dockerfile).read_text()
-        assert text.startswith("# ") and "FROM python:3.11-slim" in text
-        assert re.search(r"^USER (?!root)\w+", text, re.M), f"{dockerfile} runs as root"
-        copied = set(re.findall(r"^COPY (\S+)", text, re.M))
-        apps = {APPS[dockerfile][1]} if dockerfile in APPS else set()
-        assert copied == {"libs/lgr-common", "libs/lgr-cli", dockerfile.rsplit("/", 1)[0], *apps}, copied
-        assert "HEALTHCHECK" in text
-        assert dockerfile_command(REPO / dockerfile, "HEALTHCHECK")
+def test_one_slim_non_root_dockerfile_installs_only_the_image_s_service():
+    text = DOCKERFILE.read_text()
+    assert text.startswith("# ") and "FROM python:3.11-slim" in text
+    assert re.search(r"^USER (?!root)\w+", text, re.M), "the image runs as root"
+    assert set(re.findall(r"^COPY (\S+)", text, re.M)) == {"libs/lgr-common", "libs/lgr-cli", "services/${SERVICE}",
+                                                            "apps"}
+    assert "RUN pip install ./libs/lgr-common ./libs/lgr-cli ./services/${SERVICE} ${APP:+./$APP}" in text
+    assert "HEALTHCHECK" in text and dockerfile_command(DOCKERFILE, "HEALTHCHECK")
+    assert not list(REPO.glob("services/*/Dockerfile")), "one Dockerfile for all images"
+    for name, spec in BUILT.items():
+        args = build_args(spec)
+        assert spec["build"].get("dockerfile", "Dockerfile") == "Dockerfile" and spec["build"]["context"] == "."
+        assert args["SERVICE"] in SETTINGS and (REPO / "services" / args["SERVICE"] / "pyproject.toml").is_file(), name
+        assert set(args) <= {"SERVICE", "COMMAND", "TORCH", "APT", "APP"}, name
+        if "APP" in args:
+            assert (REPO / args["APP"] / "pyproject.toml").is_file(), name
 
 
-@pytest.mark.parametrize("dockerfile", ["services/mapper/Dockerfile", "services/navigator/Dockerfile",
-                                        "services/simulator/Dockerfile"])
-def test_only_the_model_images_carry_torch(dockerfile):
+@pytest.mark.parametrize("name", ["mapper", "navigator", "simulator", "evaluator"])
+def test_only_the_model_images_carry_torch(name):
     """torch is in the ranker's image (embedding and llm backends) and the perception's (the
     `learned` detector), installed there as the CPU build; nowhere else."""
-    requirements = image_requirements(*image_packages(dockerfile))
-    assert "torch" not in requirements and "lgr-ranker" not in requirements
+    spec = BUILT[name]
+    requirements = image_requirements(*image_packages(spec))
+    assert "torch" not in requirements and "lgr-ranker" not in requirements and "TORCH" not in build_args(spec)
     assert "torch" in image_requirements("lgr-ranker") and "torch" in image_requirements("lgr-perception")
     assert "lgr-ranker" not in image_requirements("lgr-perception")
-    assert "whl/cpu" in (REPO / "services/perception/Dockerfile").read_text()
+    assert "whl/cpu" in DOCKERFILE.read_text()
+    for model in ("perception", "ranker-api", "ranker-worker"):
+        assert build_args(BUILT[model])["TORCH"] == "torch==2.13.0"
 
 
 def test_host_ports_do_not_clash_and_workers_can_scale():

@@ -1,5 +1,5 @@
 """`python tests/eval/evaluator_image.py ARGS…` runs `lgr ARGS…` as the evaluator image would
-(services/navigator/Dockerfile: lgr-common, lgr-cli, lgr-navigator and lgr-eval, with what they
+(the navigator's image: lgr-common, lgr-cli, lgr-navigator and lgr-eval, with what they
 require): importing a module of any other installed distribution (the simulator, perception,
 mapper and ranker packages, torch, pybullet, httpx, …) fails here as it would there.
 

@@ -1,5 +1,5 @@
-"""The evaluator image (services/navigator/Dockerfile) installs lgr-common, lgr-cli, the
-navigator and lgr-eval only: `lgr eval --mode services` must run with nothing else importable
+"""The evaluator image (the navigator's: Dockerfile with SERVICE=navigator APP=apps/lgr-eval)
+installs lgr-common, lgr-cli, the navigator and lgr-eval only: `lgr eval --mode services` must run with nothing else importable
 (evaluator_image.py guards the imports). The whole services-mode run under that guard is
 test_eval_modes.py; these are the fast checks."""
 

@@ -1,7 +1,7 @@
 """What the project's HTTP APIs share (the ranker's REST API, the mapper's MRID API): the liveness
 route and the bearer-token check, written once so both answer alike.
 
-    app.include_router(health_router())                     # GET /healthz -> {"status": "ok"}
+    add_healthz(app)                                        # GET /healthz -> {"status": "ok"}
     bearer = BearerToken(token, on_refused=count)           # token None: no check
     @app.get(..., dependencies=[Depends(bearer)])           # as a dependency, or
     bearer.check(request.headers.get("authorization"))      # called inline on a hot path
@@ -18,20 +18,18 @@ import hmac
 from collections.abc import Callable
 from typing import Annotated
 
-from fastapi import APIRouter, Header, HTTPException
+from fastapi import FastAPI, Header, HTTPException
 
 UNAUTHORISED = "missing or wrong bearer token"
 
 
-def health_router() -> APIRouter:
+async def healthz() -> dict[str, str]:
+    return {"status": "ok"}
+
+
+def add_healthz(app: FastAPI) -> None:
     """`GET /healthz`: liveness, the process answers (readiness is each API's own `/readyz`)."""
-    router = APIRouter()
-
-    @router.get("/healthz", summary="Liveness: the process answers")
-    async def healthz() -> dict[str, str]:
-        return {"status": "ok"}
-
-    return router
+    app.add_api_route("/healthz", healthz, methods=["GET"], summary="Liveness: the process answers")
 
 
 class BearerToken:

@@ -32,7 +32,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from lgr_common.errors import BackendError, ErrorCode, ErrorInfo
 from lgr_common.messages.ranking import RankRequest, RankResponse
 from lgr_common.metrics import Counters
-from lgr_common.rest import BearerToken, health_router
+from lgr_common.rest import BearerToken, add_healthz
 
 from lgr_ranker import __version__
 from lgr_ranker.core import Ranker
@@ -211,7 +211,7 @@ def create_app(settings: RankerSettings | None = None, *, counters: Counters | N
         wire = response.to_json() if isinstance(response, RankerResponse) else response.model_dump_json()
         return Response(wire, media_type="application/json")
 
-    app.include_router(health_router())
+    add_healthz(app)
 
     @app.get("/readyz", summary="Readiness: the backend is loaded (inline) or the queue is reachable",
              responses={503: {"description": "Not ready yet"}})

@@ -25,7 +25,7 @@ from PIL import Image
 
 from lgr_common.messages import Qom, QomQuery, RecallQuery, RecallResult
 from lgr_common.messages.memory import SiteId
-from lgr_common.rest import BearerToken, health_router
+from lgr_common.rest import BearerToken, add_healthz
 
 from lgr_mapper.mrid.database import Mrid
 
@@ -36,7 +36,7 @@ def create_app(mrid: Mrid, token: str | None = None) -> FastAPI:
     app = FastAPI(title="LGR MRID", version="1", description=__doc__)
 
     authorised = BearerToken(token)
-    app.include_router(health_router())
+    add_healthz(app)
 
     @app.get("/v1/sites/{site}/objects", response_model=RecallResult, dependencies=[Depends(authorised)])
     async def objects(site: SiteId, type: TypeParam,
