@@ -54,6 +54,34 @@ POLICIES = "random,nearest,lgr,lgr-fused"
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    """The arguments, checked, with `memory_modes`, `policy_list` (the variants), `compare_pairs`,
+    `house` (each house once) and `checked_houses` (those of `--houses-from`) added."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    args.memory_modes = [m.strip() for m in args.memory.split(",") if m.strip()]
+    if args.sequence:
+        _check_sequence(parser, args)
+    if (args.rerun is not None or args.record is not None) and args.mode == "inprocess" and args.jobs > 1:
+        parser.error("--rerun and --record record in-process episodes with --jobs 1 only (or use --mode services)")
+    _check_executor(parser, args)
+    args.policy_list = _variants(parser, args)
+    args.compare_pairs = _compare_pairs(parser, args)
+    if args.mode == "services" and args.profile != "default":
+        parser.error("--profile needs --mode inprocess (services read their own settings)")
+    if args.episodes < 1 or args.jobs < 1:
+        parser.error("--episodes and --jobs must be >= 1")
+    if args.recycle_every < 0:
+        parser.error("--recycle-every must be >= 0")
+    args.house, args.checked_houses = _houses(parser, args)
+    if args.houses_from and args.mode == "services":
+        try:
+            import lgr_simulator  # noqa: F401  (`lgr house check` runs here)
+        except ImportError:
+            parser.error("--houses-from checks the houses with the simulator package: pip install lgr-simulator")
+    return args
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lgr eval", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--house", action="append", default=[], type=Path, help="ProcTHOR house JSON (repeatable)")
@@ -115,21 +143,24 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="--sequence: each object moves to another plausible place with probability P between queries")
     parser.add_argument("--robots", type=int, default=1, help="--sequence: robots taking turns (sharing the memory)")
     parser.add_argument("--log-level", default="WARNING")
-    args = parser.parse_args(argv)
-    args.memory_modes = [m.strip() for m in args.memory.split(",") if m.strip()]
-    if args.sequence:
-        if args.sequence < 1 or args.robots < 1 or not 0 <= args.move_prob <= 1:
-            parser.error("--sequence and --robots must be >= 1, --move-prob in [0, 1]")
-        if not args.memory_modes or any(m not in ("on", "off") for m in args.memory_modes):
-            parser.error(f"--memory: on, off or on,off (got {args.memory!r})")
-        if args.mode != "inprocess" or args.jobs != 1 or args.rerun or args.record or args.compare:
-            parser.error("--sequence runs in process, one job, without --rerun, --record or --compare")
-    if (args.rerun is not None or args.record is not None) and args.mode == "inprocess" and args.jobs > 1:
-        parser.error("--rerun and --record record in-process episodes with --jobs 1 only (or use --mode services)")
-    _check_executor(parser, args)
+    return parser
+
+
+def _check_sequence(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    if args.sequence < 1 or args.robots < 1 or not 0 <= args.move_prob <= 1:
+        parser.error("--sequence and --robots must be >= 1, --move-prob in [0, 1]")
+    if not args.memory_modes or any(m not in ("on", "off") for m in args.memory_modes):
+        parser.error(f"--memory: on, off or on,off (got {args.memory!r})")
+    if args.mode != "inprocess" or args.jobs != 1 or args.rerun or args.record or args.compare:
+        parser.error("--sequence runs in process, one job, without --rerun, --record or --compare")
+
+
+def _variants(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:
+    """`--policies` as variant names (bounds/variants.py), each once, `--ranker` and
+    `--perception` given to those that name none."""
     from lgr_navigator.policies import POLICIES as KNOWN
 
-    args.policy_list = []
+    names: list[str] = []
     for spec in (p.strip() for p in args.policies.split(",")):
         if not spec:
             continue
@@ -143,55 +174,54 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             variant = dataclasses.replace(variant, noise=args.perception)
         if args.mode == "services" and variant.in_process_only:
             parser.error(f"{variant.name}: rankers and noise presets per policy need --mode inprocess")
-        if variant.name not in args.policy_list:
-            args.policy_list.append(variant.name)
-    if not args.policy_list:
+        if variant.name not in names:
+            names.append(variant.name)
+    if not names:
         parser.error(f"no policy; choose from {sorted(KNOWN)}")
-    args.compare_pairs = []
+    return names
+
+
+def _compare_pairs(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[tuple[str, str]]:
+    pairs = []
     for pair in (p.strip() for p in args.compare.split(",") if p.strip()):
         a, sep, b = pair.partition(":")
         if not sep or a not in args.policy_list or b not in args.policy_list or a == b:
             parser.error(f"--compare {pair!r}: A:B with two different policies of the run "
                          f"({', '.join(args.policy_list)})")
-        args.compare_pairs.append((a, b))
-    if args.mode == "services" and args.profile != "default":
-        parser.error("--profile needs --mode inprocess (services read their own settings)")
-    if args.episodes < 1 or args.jobs < 1:
-        parser.error("--episodes and --jobs must be >= 1")
-    if args.recycle_every < 0:
-        parser.error("--recycle-every must be >= 0")
+        pairs.append((a, b))
+    return pairs
+
+
+def _houses(parser: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list[Path], set[Path]]:
+    """The houses of `--set`, `--house` and `--houses-from`, each once and with ids of their own;
+    and those of `--houses-from` (checked at the start of the run, skipped when they fail)."""
+    houses = list(args.house)
     if args.house_set:
         try:
-            args.house = [*house_files(args.house_set, args.generated_dir, args.houses_dir), *args.house]
+            houses = [*house_files(args.house_set, args.generated_dir, args.houses_dir), *houses]
         except FileNotFoundError as exc:
             parser.error(str(exc))
-    args.checked_houses = set()
+    checked: set[Path] = set()
     for spec in args.houses_from:
         try:
             found = houses_from(spec)
         except FileNotFoundError as exc:
             parser.error(str(exc))
-        args.checked_houses.update(found)
-        args.house.extend(found)
-    if not args.house:
+        checked.update(found)
+        houses.extend(found)
+    if not houses:
         parser.error("give --house FILE (repeatable), --houses-from DIR|GLOB or --set tuning|report")
-    for house in args.house:
+    for house in houses:
         if not house.is_file():
             parser.error(f"no such house file: {house}")
     unique: dict[Path, Path] = {}  # one house given twice (a set's and --house) runs once
-    for house in args.house:
+    for house in houses:
         unique.setdefault(house.resolve(), house)
-    args.house = list(unique.values())
     stems: dict[str, Path] = {}
-    for house in args.house:
+    for house in unique.values():
         if stems.setdefault(house.stem, house) != house:
             parser.error(f"two houses with the id {house.stem!r}: {stems[house.stem]} and {house}")
-    if args.houses_from and args.mode == "services":
-        try:
-            import lgr_simulator  # noqa: F401  (`lgr house check` runs here)
-        except ImportError:
-            parser.error("--houses-from checks the houses with the simulator package: pip install lgr-simulator")
-    return args
+    return list(unique.values()), checked
 
 
 def _check_executor(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
