@@ -115,7 +115,7 @@ class VariantDetector:
 
 class EvaluationRanker:
     """The ranker the ranker app serves in process: the real `Ranker` for the `service` ranker,
-    else the variant's bound (bounds.py), which reads what only the evaluation knows."""
+    else the variant's bound (bounds/rankers.py), which reads what only the evaluation knows."""
 
     def __init__(self, stack: InProcessStack, real) -> None:
         self.stack, self.real = stack, real
