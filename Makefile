@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
-PACKAGES := libs/lgr-common libs/lgr-cli services/simulator services/perception services/mapper services/ranker services/navigator
+PACKAGES := libs/lgr-common libs/lgr-cli services/simulator services/perception services/mapper services/ranker services/navigator apps/lgr-eval
 PYPROJECTS := $(addsuffix /pyproject.toml,$(PACKAGES))
 CORE := $(VENV)/.installed-core
 STAMP := $(VENV)/.installed
@@ -29,7 +29,7 @@ $(CORE): $(PYPROJECTS) Makefile
 
 $(STAMP): $(CORE) requirements-dev.txt
 	$(PIP_INSTALL) -r requirements-dev.txt -e "services/ranker[llm]" -e "services/mapper[bench]" \
-	  -e "services/navigator[bench]" -e "libs/lgr-cli[rerun,ray]"
+	  -e "services/navigator[bench]" -e "libs/lgr-cli[rerun]" -e "apps/lgr-eval[ray]"
 	touch $@
 
 # $(call apt_install,PACKAGE,WHY): as root, with apt, Debian's PACKAGE (WHY says what is missing);
