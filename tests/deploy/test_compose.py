@@ -9,9 +9,10 @@ import importlib
 import re
 import subprocess
 import sys
+import tomllib
 from functools import cache
-from pathlib import Path
 from importlib.metadata import distribution, entry_points
+from pathlib import Path
 
 import pytest
 
@@ -183,16 +184,20 @@ def test_one_slim_non_root_dockerfile_installs_only_the_image_s_service():
     assert re.search(r"^USER (?!root)\w+", text, re.M), "the image runs as root"
     assert set(re.findall(r"^COPY (\S+)", text, re.M)) == {"libs/lgr-common", "libs/lgr-cli", "services/${SERVICE}",
                                                             "apps"}
-    assert "RUN pip install ./libs/lgr-common ./libs/lgr-cli ./services/${SERVICE} ${APP:+./$APP}" in text
+    assert 'RUN pip install ./libs/lgr-common ./libs/lgr-cli "./services/${SERVICE}${EXTRAS}" ${APP:+./$APP}' in text
     assert "HEALTHCHECK" in text and dockerfile_command(DOCKERFILE, "HEALTHCHECK")
     assert not list(REPO.glob("services/*/Dockerfile")), "one Dockerfile for all images"
     for name, spec in BUILT.items():
         args = build_args(spec)
         assert spec["build"].get("dockerfile", "Dockerfile") == "Dockerfile" and spec["build"]["context"] == "."
         assert args["SERVICE"] in SETTINGS and (REPO / "services" / args["SERVICE"] / "pyproject.toml").is_file(), name
-        assert set(args) <= {"SERVICE", "COMMAND", "TORCH", "APT", "APP"}, name
+        assert set(args) <= {"SERVICE", "COMMAND", "TORCH", "APT", "APP", "EXTRAS"}, name
         if "APP" in args:
             assert (REPO / args["APP"] / "pyproject.toml").is_file(), name
+        if "EXTRAS" in args:  # "[a,b]": extras the service's pyproject declares
+            declared = tomllib.loads((REPO / "services" / args["SERVICE"] / "pyproject.toml").read_text())[
+                "project"].get("optional-dependencies", {})
+            assert set(args["EXTRAS"].strip("[]").split(",")) <= set(declared), name
 
 
 @pytest.mark.parametrize("name", ["mapper", "navigator", "simulator", "evaluator"])
