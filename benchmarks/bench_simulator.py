@@ -94,6 +94,48 @@ def capture_rates(rounds: int = ROUNDS) -> dict[str, tuple[float, ...]]:
             for name in VARIANTS}
 
 
+def breakdown(repeat: int = 24) -> dict[str, tuple[float, float]]:
+    """Where an EGL capture with meshes goes, per view: {stage: (median wall ms, median CPU ms of
+    the process)} for pybullet's getCameraImage with and without its segmentation pass, our
+    frame (depth, instance lookup, gain) around it, and the three PNG encodings."""
+    from lgr_common import imaging
+
+    sim = Simulator("bench-breakdown", SimulatorConfig(render=VARIANTS["egl"]))
+    try:
+        start = sim.episodes(EpisodesQuery(house=REF, count=1, seed=0)).episodes[0].start
+        sim.reset(ResetCommand(episode_id="bench", house=REF, start=start)).raise_for_error()
+        world = sim._world_for(sim._loaded)
+        client, render = world.client, world.render_config
+        view = client.computeViewMatrix([start.x, -start.z, 0.88], [start.x + 1, -start.z, 0.88], [0, 0, 1])
+        kind = pybullet.ER_BULLET_HARDWARE_OPENGL if world.renderer == "egl" else pybullet.ER_TINY_RENDERER
+
+        def camera(flags: int) -> None:
+            client.getCameraImage(render.width, render.height, view, world._projection, renderer=kind, flags=flags,
+                                  shadow=0)
+
+        frames = [world.render(start.x, start.z, 45.0 * k) for k in range(8)]
+        stages = {
+            "camera_with_segmentation": lambda k: camera(pybullet.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX),
+            "camera_without_segmentation": lambda k: camera(pybullet.ER_NO_SEGMENTATION_MASK),
+            "frame": lambda k: world.render(start.x, start.z, 45.0 * k),
+            "encode_rgb": lambda k: imaging.encode_rgb(frames[k].rgb),
+            "encode_depth": lambda k: imaging.encode_depth(frames[k].depth_m),
+            "encode_instances": lambda k: imaging.encode_instances(frames[k].instances),
+        }
+        result = {}
+        for name, stage in stages.items():
+            wall, cpu = [], []
+            for i in range(repeat):
+                t0, c0 = time.perf_counter(), time.process_time()
+                stage(i % 8)
+                wall.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)
+            result[name] = (float(np.median(wall)) * 1000, float(np.median(cpu)) * 1000)
+        return result
+    finally:
+        sim.close()
+
+
 def first_load_s() -> tuple[float, float]:
     """Seconds to build the house's world with an empty mesh cache (import of the converter and
     conversion of every model it needs included) and again with that cache warm."""
@@ -177,6 +219,13 @@ def main() -> None:
              boxes_render_only_views_per_s=round(rates[f"{renderer}_boxes"][1], 2),
              views_per_cpu_s=round(rates[renderer][2], 2),
              boxes_views_per_cpu_s=round(rates[f"{renderer}_boxes"][2], 2))
+    out = subprocess.run([sys.executable, __file__, "--breakdown"], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parent.parent)
+    stages = json.loads(out.stdout.strip().splitlines()[-1])
+    emit("sim_capture_breakdown_ms_per_view", sum(w for w, _ in stages.values()) - stages["camera_with_segmentation"][0]
+         - stages["camera_without_segmentation"][0], "ms/view", house=HOUSE.name,
+         note="'frame' includes getCameraImage with segmentation; each stage [wall ms, CPU ms]",
+         **{name: [round(w, 2), round(c, 2)] for name, (w, c) in stages.items()})
     from lgr_common.vocabulary import TARGET_TYPES
     from lgr_simulator import meshes
 
@@ -218,5 +267,7 @@ def main() -> None:
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--variant"]:  # one variant, in this process alone (capture_rates)
         print(json.dumps(measure_variant(sys.argv[2])))
+    elif sys.argv[1:2] == ["--breakdown"]:
+        print(json.dumps(breakdown()))
     else:
         main()
