@@ -1,0 +1,3 @@
+from lgr_ros2_bridge.cli import main
+
+main()
