@@ -78,9 +78,7 @@ class RobotLink:
         self._publishers: dict[str, tuple[object, object]] = {}
         for index, (role, endpoint) in enumerate(self.endpoints.items(), start=1):
             if endpoint.kind == rmw.SUBSCRIPTION:
-                key = self.convention.subscribe_key(endpoint)
-                self._declared.append(self.session.declare_subscriber(
-                    key, lambda sample, role=role, endpoint=endpoint: self._on_sample(role, endpoint, sample)))
+                self._declared.append(self._subscriber(role, endpoint))
             else:
                 self._publishers[role] = (self._publisher(role, endpoint), self.convention.publisher(endpoint, index))
         self.tokens = self.convention.tokens(enumerate(self.endpoints.values(), start=1))
@@ -115,6 +113,21 @@ class RobotLink:
             endpoints["labels"] = sub(s.ros2_instance_labels_topic, codec.STRING, rmw.Qos(durability=rmw.TRANSIENT_LOCAL,
                                                                                           depth=1))
         return endpoints
+
+    def _subscriber(self, role: str, endpoint: Endpoint):
+        key = self.convention.subscribe_key(endpoint)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            self._on_sample(role, endpoint, sample)
+
+        if endpoint.qos.durability == rmw.TRANSIENT_LOCAL:
+            # As rmw_zenoh subscribes TRANSIENT_LOCAL (rmw_subscription_data.cpp): the history of
+            # late-detected publishers' caches, heartbeat recovery, and detectable itself.
+            return zenoh.ext.declare_advanced_subscriber(
+                self.session, key, on_sample,
+                history=zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=endpoint.qos.depth),
+                recovery=zenoh.ext.RecoveryConfig(periodic_queries=None, heartbeat=True), subscriber_detection=True)
+        return self.session.declare_subscriber(key, on_sample)
 
     def _publisher(self, role: str, endpoint: Endpoint):
         key = self.convention.data_key(endpoint)
