@@ -22,6 +22,7 @@ import asyncio
 import os
 import signal
 import sys
+from importlib import import_module
 from urllib.parse import urlsplit
 
 from lgr_common import security
@@ -43,10 +44,17 @@ def commands(ranker_url: str) -> dict[str, list[str]]:
     }
 
 
-def specs(services: list[str], ranker_workers: int, rerun: str | None = None) -> list[ProcessSpec]:
+ROS2_BRIDGE = "ros2-bridge"
+ROS2_SETTINGS = "lgr_ros2_bridge.settings:Ros2BridgeSettings"
+
+
+def specs(services: list[str], ranker_workers: int, rerun: str | None = None, ros2: bool = False) -> list[ProcessSpec]:
+    """With `ros2`, the ROS 2 bridge takes the simulator's place (both would answer its commands)."""
     lgr = [sys.executable, "-m", "lgr_cli"]
     command = commands(os.environ.get("LGR_RANKER_URL") or DEFAULT_RANKER_URL)
-    out = [ProcessSpec(name, lgr + command[name]) for name in services]
+    out = [ProcessSpec(name, lgr + command[name]) for name in services if not (ros2 and name == "simulator")]
+    if ros2:
+        out.insert(0, ProcessSpec(ROS2_BRIDGE, lgr + [ROS2_BRIDGE]))
     if "ranker" in services:
         out += [ProcessSpec(f"ranker-worker-{i}", lgr + ["ranker", "worker"]) for i in range(ranker_workers)]
     if rerun:
@@ -63,14 +71,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rerun", nargs="?", const="web", default=os.environ.get("LGR_RERUN") or None, metavar="SINK",
                         help="also stream everything to Rerun (default sink: web; or FILE.rrd, "
                              "rerun+http://HOST:PORT/proxy, spawn); LGR_RERUN sets the same")
+    parser.add_argument("--ros2", action="store_true",
+                        help="a ROS 2 robot instead of the simulator: `lgr ros2-bridge` in its place (LGR_ROS2_*)")
     args = parser.parse_args(argv)
     services = [s.strip() for s in args.services.split(",") if s.strip()]
     unknown = sorted(set(services) - set(SERVICES))
     if unknown:
         parser.error(f"unknown services {unknown}; choose from {list(SERVICES)}")
     load_service_settings(services)  # a wrong setting stops here, before any service starts
+    if args.ros2:
+        _load_ros2_settings(parser)
     workers = args.ranker_workers if args.ranker_workers is not None else (1 if os.environ.get("LGR_REDIS_URL") else 0)
-    supervisor = Supervisor(specs(services, workers, args.rerun))
+    supervisor = Supervisor(specs(services, workers, args.rerun, args.ros2))
     settings = LgrSettings()
     listen, connect = settings.zenoh_endpoints(services[0] if services else None)
     supervisor.write(f"lgr up: zenoh {security.posture(settings, listen, connect)}")
@@ -84,3 +96,12 @@ def main(argv: list[str] | None = None) -> int:
 
     asyncio.run(run())
     return 0
+
+
+def _load_ros2_settings(parser: argparse.ArgumentParser) -> None:
+    module, _, name = ROS2_SETTINGS.partition(":")
+    try:
+        settings_class = getattr(import_module(module), name)
+    except ImportError:
+        parser.error("--ros2 needs the lgr-ros2-bridge package (pip install -e services/ros2-bridge)")
+    settings_class.load()
