@@ -155,3 +155,14 @@ def test_cdr_of_the_captured_talker_sample() -> None:
     assert message.data == "Hello World: 3"
     encoded = bytes(store.serialize_cdr(message, "std_msgs/msg/String"))
     assert encoded == JAZZY_PAYLOAD and encoded[:4] == rmw.CDR_LE_HEADER
+
+
+def test_the_labelled_attachment_of_older_releases_is_read_and_written() -> None:
+    """Before ros2/rmw_zenoh#605 (Jazzy 0.2.4) / #601 (Rolling 0.6.0) each value came after its name."""
+    gid = bytes(range(16))
+    older = zenoh.ext.z_serialize(("sequence_number", zenoh.ext.Int64(5), "source_timestamp", zenoh.ext.Int64(99),
+                                   "source_gid", gid)).to_bytes()
+    assert len(older) == 77 and Attachment(5, 99, gid).encode("labelled") == older
+    assert Attachment.decode(older) == Attachment(5, 99, gid)
+    with pytest.raises(WireError):
+        Attachment.decode(older.replace(b"source_gid", b"source_gix"))

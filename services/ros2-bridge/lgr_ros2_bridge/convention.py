@@ -60,22 +60,23 @@ class Convention(Protocol):
 
 
 class Publisher:
-    def __init__(self, gid: bytes | None) -> None:
-        self.gid = gid
+    def __init__(self, gid: bytes | None, layout: str = "plain") -> None:
+        self.gid, self.layout = gid, layout
         self.sequence = 0
 
     def attachment(self, now_ns: int | None = None) -> bytes | None:
         if self.gid is None:
             return None
         self.sequence += 1  # rmw_zenoh's publishers count from 1
-        return Attachment(self.sequence, time.time_ns() if now_ns is None else now_ns, self.gid).encode()
+        return Attachment(self.sequence, time.time_ns() if now_ns is None else now_ns, self.gid).encode(self.layout)
 
 
 class RmwZenoh:
     name = "rmw_zenoh"
 
-    def __init__(self, domain: int, zid: str, namespace: str, node: str, enclave: str = "/") -> None:
-        self.domain = domain
+    def __init__(self, domain: int, zid: str, namespace: str, node: str, enclave: str = "/",
+                 attachment: str = "plain") -> None:
+        self.domain, self.attachment = domain, attachment
         self.node = Entity(domain=domain, zid=zid, node_id="0", entity_id="0", kind=rmw.NODE, namespace=namespace,
                            node=node, enclave=enclave)
 
@@ -105,7 +106,7 @@ class RmwZenoh:
                                                                       endpoint.type_hash, endpoint.qos))
 
     def publisher(self, endpoint: Endpoint, entity_id: int) -> Publisher:
-        return Publisher(self.entity(endpoint, entity_id).gid())
+        return Publisher(self.entity(endpoint, entity_id).gid(), self.attachment)
 
     def tokens(self, endpoints: Iterable[tuple[int, Endpoint]]) -> list[str]:
         return [self.node.key()] + [self.entity(endpoint, entity_id).key() for entity_id, endpoint in endpoints]

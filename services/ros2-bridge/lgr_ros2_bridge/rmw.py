@@ -244,21 +244,39 @@ def gid_of(token: str) -> bytes:
     return (value & 0xFFFF_FFFF_FFFF_FFFF).to_bytes(8, "little") + (value >> 64).to_bytes(8, "little")
 
 
+_LABELS = (b"sequence_number", b"source_timestamp", b"source_gid")
+LABELLED = struct.Struct(f"<B{len(_LABELS[0])}sqB{len(_LABELS[1])}sqB{len(_LABELS[2])}sB16s")
+"""The attachment before rmw_zenoh 0.2.4 (Jazzy) / 0.6.0 (Rolling), "Change serialization format
+in attachment_helpers.cpp" (ros2/rmw_zenoh#605, #601): each value preceded by its name, as
+zenoh-ext serialises strings (a LEB128 length, then the bytes); 77 bytes."""
+LAYOUTS = ("plain", "labelled")
+
+
 @dataclass(frozen=True)
 class Attachment:
     sequence: int
     source_timestamp_ns: int
     gid: bytes
 
-    def encode(self) -> bytes:
+    def encode(self, layout: str = "plain") -> bytes:
         if len(self.gid) != GID_SIZE:
             raise WireError(f"a gid has {GID_SIZE} bytes, not {len(self.gid)}")
+        if layout == "labelled":
+            a, b, c = _LABELS
+            return LABELLED.pack(len(a), a, self.sequence, len(b), b, self.source_timestamp_ns, len(c), c, GID_SIZE,
+                                 self.gid)
         return ATTACHMENT.pack(self.sequence, self.source_timestamp_ns, GID_SIZE, self.gid)
 
     @classmethod
     def decode(cls, data: bytes | None) -> Attachment:
+        """Either layout (the plain one of current rmw_zenoh, the labelled one of older releases)."""
         if data is None:
             raise WireError("sample without attachment (rmw_zenoh drops it)")
+        if len(data) == LABELLED.size and data[1:1 + len(_LABELS[0])] == _LABELS[0]:
+            fields = LABELLED.unpack(data)
+            if (fields[1], fields[4], fields[7]) != _LABELS or fields[8] != GID_SIZE:
+                raise WireError("labelled attachment with other labels or gid size than rmw_zenoh's")
+            return cls(fields[2], fields[5], fields[9])
         if len(data) != ATTACHMENT_SIZE:
             raise WireError(f"attachment of {len(data)} bytes, rmw_zenoh's has {ATTACHMENT_SIZE} "
                             "(int64 sequence, int64 timestamp, gid length 16, 16-byte gid)")

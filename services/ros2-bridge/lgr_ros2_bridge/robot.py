@@ -45,7 +45,8 @@ def robot_config(settings: Ros2BridgeSettings) -> zenoh.Config:
 def convention_for(settings: Ros2BridgeSettings, zid: str) -> Convention:
     if settings.ros2_convention == "ros2dds":
         return Ros2Dds(settings.ros2_ros2dds_namespace)
-    return RmwZenoh(settings.ros2_domain_id, zid, settings.ros2_node_namespace, settings.ros2_node_name)
+    return RmwZenoh(settings.ros2_domain_id, zid, settings.ros2_node_namespace, settings.ros2_node_name,
+                    attachment=settings.ros2_attachment)
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,9 @@ class Ros2BridgeSettings(LgrSettings):
     """zenoh-bridge-ros2dds's `--namespace`, when it was started with one."""
     ros2_distro: Literal["humble", "jazzy", "kilted"] = "jazzy"
     """The robot's ROS 2 distribution: its message definitions and type hashes."""
+    ros2_attachment: Literal["plain", "labelled"] = "plain"
+    """The attachment the bridge writes: `plain` (33 bytes, rmw_zenoh since Jazzy 0.2.4, Rolling
+    0.6.0, Kilted) or `labelled` (older releases). It reads either."""
     ros2_domain_id: Annotated[int, Field(ge=0, le=232)] = 0
     """ROS_DOMAIN_ID of the robot."""
     ros2_node_name: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")] = "lgr_bridge"
