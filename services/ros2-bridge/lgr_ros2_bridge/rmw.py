@@ -11,7 +11,8 @@
   varint (one byte, 16) then the 16 bytes; little-endian, 33 bytes (attachment_helpers.cpp
   `serialize_to_zbytes`; docs/design.md "Publishers"); a subscriber drops a sample without
   one (rmw_subscription_data.cpp `on_sample`: "Unable to obtain attachment"); publishers
-  count from 1 (rmw_publisher_data.cpp `sequence_number_(1)`);
+  count from 1 (rmw_publisher_data.cpp `sequence_number_(1)`). Releases before Jazzy 0.2.4 /
+  Rolling 0.6.0 (ros2/rmw_zenoh#605, #601) wrote each value after its name (`LABELLED`);
 - the gid of an entity: XXH3-128 of its liveliness key, low 64 bits then high 64 bits, each in
   host (little-endian) order (liveliness_utils.cpp `Entity::Entity`);
 - liveliness tokens `@ros2_lv/<domain>/<zid>/<node id>/<entity id>/<kind>/<enclave>/<namespace>/
