@@ -113,8 +113,8 @@ class MockRobot:
         self.lock = threading.RLock()
         render = RenderConfig(renderer="tiny", meshes=False, width=width, height=height, hfov_deg=hfov_deg, views=8)
         self.sim = Simulator("mock", SimulatorConfig(render=render))
-        result = self.sim.reset(ResetCommand(episode_id="mock", house=HouseRef(house_id="mock", house=house), start=start,
-                                             target=target))
+        ref = HouseRef(house_id="mock", house=house)
+        result = self.sim.reset(ResetCommand(episode_id="mock", house=ref, start=start, target=target))
         assert result.ok, result.error
         self.x, self.z, self.heading = start.x, start.z, start.yaw_deg
         self.angular_z = 0.0
@@ -228,8 +228,8 @@ class MockRobot:
     @staticmethod
     def header(stamp: float, frame: str):
         sec = math.floor(stamp)
-        return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=int((stamp - sec) * 1e9)),
-                                        frame_id=frame)
+        time_ = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=int((stamp - sec) * 1e9))
+        return T["std_msgs/msg/Header"](stamp=time_, frame_id=frame)
 
     def _image(self, stamp: float, array: np.ndarray, encoding: str, frame: str = "camera_color_optical_frame"):
         h, w = array.shape[:2]

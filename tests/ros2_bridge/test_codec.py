@@ -141,7 +141,8 @@ def test_occupancy_grid_layout_and_values() -> None:
     frame = GridFrame.from_info(state.grid_info)
     x, z = frame.to_world(2, 3)
     res = info.resolution
-    assert x == pytest.approx(info.origin.position.x + 3.5 * res) and z == pytest.approx(info.origin.position.y + 2.5 * res)
+    assert x == pytest.approx(info.origin.position.x + 3.5 * res)
+    assert z == pytest.approx(info.origin.position.y + 2.5 * res)
     assert (info.origin.orientation.z, info.origin.orientation.w) == pytest.approx((0.0, 1.0))
 
 

@@ -31,8 +31,8 @@ STRING = "std_msgs::msg::dds_::String_"
 
 # docs/design.md, "Graph Cache"
 LISTENER_NODE = "@ros2_lv/2/aac3178e146ba6f1fc6e6a4085e77f21/0/0/NN/%/%/listener"
-LISTENER_SUB = ("@ros2_lv/2/aac3178e146ba6f1fc6e6a4085e77f21/0/10/MS/%/%/listener/%chatter/std_msgs::msg::dds_::String_/"
-                f"{STRING_HASH}/::,10:,:,:,,")
+LISTENER_SUB = ("@ros2_lv/2/aac3178e146ba6f1fc6e6a4085e77f21/0/10/MS/%/%/listener/%chatter/"
+                f"std_msgs::msg::dds_::String_/{STRING_HASH}/::,10:,:,:,,")
 TALKER_PUB = ("@ros2_lv/2/8b20917502ee955ac4476e0266340d5c/0/10/MP/%/%/talker/%chatter/std_msgs::msg::dds_::String_/"
               f"{STRING_HASH}/::,7:,:,:,,")
 SERVER = ("@ros2_lv/2/f9980ee0495eaafb3e38f0d19e2eae12/0/10/SS/%/%/add_two_ints_server/%add_two_ints/"
@@ -142,8 +142,8 @@ def test_attachment_layout() -> None:
     assert captured.encode() == JAZZY_ATTACHMENT
 
 
-@pytest.mark.parametrize("bad", [None, b"", JAZZY_ATTACHMENT[:-1], JAZZY_ATTACHMENT[:16] + b"\x0f" + JAZZY_ATTACHMENT[17:],
-                                 b'{"sequence_number": 1}'])
+@pytest.mark.parametrize("bad", [None, b"", JAZZY_ATTACHMENT[:-1],
+                                 JAZZY_ATTACHMENT[:16] + b"\x0f" + JAZZY_ATTACHMENT[17:], b'{"sequence_number": 1}'])
 def test_attachment_refused(bad) -> None:
     with pytest.raises(WireError):
         Attachment.decode(bad)

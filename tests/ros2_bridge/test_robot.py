@@ -51,14 +51,15 @@ class Robot:
             payload = bytes(STORE.serialize_cdr(message, msgtype))
         if attachment == "good":
             self.seq += 1
-            attachment = rmw.Attachment(self.seq, time.time_ns(), GID).encode() if self.convention == "rmw_zenoh" else None
+            plain = self.convention == "rmw_zenoh"
+            attachment = rmw.Attachment(self.seq, time.time_ns(), GID).encode() if plain else None
         self.session.put(key or self.key(topic, msgtype), payload, attachment=attachment)
 
     @staticmethod
     def header(stamp: float, frame: str = "odom"):
         sec = math.floor(stamp)
-        return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=int((stamp - sec) * 1e9)),
-                                        frame_id=frame)
+        time_ = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=int((stamp - sec) * 1e9))
+        return T["std_msgs/msg/Header"](stamp=time_, frame_id=frame)
 
     def odom(self, stamp: float, x: float = 1.0, y: float = 2.0, yaw: float = math.pi / 2, **kw) -> None:
         g = "geometry_msgs/msg/"
@@ -68,7 +69,8 @@ class Robot:
         message = T["nav_msgs/msg/Odometry"](
             header=self.header(stamp), child_frame_id="base_link",
             pose=T[g + "PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
-            twist=T[g + "TwistWithCovariance"](twist=T[g + "Twist"](linear=zero, angular=zero), covariance=np.zeros(36)))
+            twist=T[g + "TwistWithCovariance"](twist=T[g + "Twist"](linear=zero, angular=zero),
+                                               covariance=np.zeros(36)))
         self.put("/odom", "nav_msgs/msg/Odometry", message, **kw)
 
     def image(self, topic: str, stamp: float, array: np.ndarray, encoding: str) -> None:

@@ -125,8 +125,8 @@ class Bridge:
                     return
                 if time.monotonic() > deadline:
                     raise QueryTimeout(f"the robot did not turn to {heading_deg:.0f} deg within "
-                                       f"{s.ros2_turn_timeout_s:g} s (still {error:+.1f} deg off; is {s.ros2_cmd_vel_topic} "
-                                       "driving it?)", heading=heading_deg)
+                                       f"{s.ros2_turn_timeout_s:g} s (still {error:+.1f} deg off; is "
+                                       f"{s.ros2_cmd_vel_topic} driving it?)", heading=heading_deg)
                 # A proportional turn, slowing over the last 30 degrees, never slower than a fifth.
                 rate = max_rate * min(1.0, max(abs(error) / 30.0, 0.2))
                 # LGR's heading grows clockwise; ROS's yaw counter-clockwise.
@@ -237,7 +237,8 @@ class Bridge:
         before = command.waypoints[-2] if len(command.waypoints) > 1 else (start.x, start.z)
         heading = command.final_yaw_deg
         if heading is None:
-            heading = heading_of(x - before[0], z - before[1]) if math.dist((x, z), before) > 1e-6 else start.heading_deg
+            along = math.dist((x, z), before) > 1e-6
+            heading = heading_of(x - before[0], z - before[1]) if along else start.heading_deg
         known = set(link.statuses())
         link.publish("goal", link.codec.pose_stamped(x, z, heading, s.ros2_map_frame, time.time()))
         self.counters.inc("ros2_goals")

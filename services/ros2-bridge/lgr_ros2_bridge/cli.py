@@ -37,10 +37,12 @@ def find_main(argv: list[str]) -> int:
     parser.add_argument("--policy", default="lgr-fused")
     parser.add_argument("--max-viewpoints", type=int, default=40)
     parser.add_argument("--max-distance-m", type=float, default=200.0)
-    parser.add_argument("--timeout-s", type=float, default=3600.0)
+    parser.add_argument("--timeout-s", type=float, default=3600.0, help="how long the search may take")
+    parser.add_argument("--connect-timeout-s", type=float, default=30.0, help="how long to look for the navigator")
     args = parser.parse_args(argv)
     from lgr_common import keys
     from lgr_common.bus import Bus
+    from lgr_common.errors import LgrError, QueryTimeout
     from lgr_common.messages import NavigateCommand, NavigateResult
     from lgr_common.settings import LgrSettings
 
@@ -51,11 +53,25 @@ def find_main(argv: list[str]) -> int:
 
     async def run() -> NavigateResult:
         bus = Bus.open(settings)
+        deadline = time.monotonic() + args.connect_timeout_s
         try:
-            return await bus.query(keys.navigator("run", settings.robot_id), command, NavigateResult, args.timeout_s)
+            while True:
+                asked = time.monotonic()
+                try:
+                    return await bus.query(keys.navigator("run", settings.robot_id), command, NavigateResult,
+                                           args.timeout_s)
+                except QueryTimeout:
+                    # At once: no navigator reached yet (the peers are still connecting); later: a real timeout.
+                    if time.monotonic() - asked > 5.0 or time.monotonic() > deadline:
+                        raise
+                    await asyncio.sleep(0.5)
         finally:
             bus.close()
 
-    result = asyncio.run(run())
+    try:
+        result = asyncio.run(run())
+    except LgrError as exc:
+        print(f"lgr ros2-bridge find: {exc.message}", file=sys.stderr)
+        return 2
     print(result.model_dump_json(indent=2))
     return 0 if result.stop_reason == "target_reached" else 1

@@ -27,7 +27,8 @@ from lgr_ros2_bridge import rmw
 
 IMAGE, CAMERA_INFO, ODOMETRY, TF = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo", "nav_msgs/msg/Odometry",
                                     "tf2_msgs/msg/TFMessage")
-OCCUPANCY_GRID, POSE_STAMPED, TWIST = "nav_msgs/msg/OccupancyGrid", "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/Twist"
+OCCUPANCY_GRID, POSE_STAMPED = "nav_msgs/msg/OccupancyGrid", "geometry_msgs/msg/PoseStamped"
+TWIST = "geometry_msgs/msg/Twist"
 GOAL_STATUS_ARRAY, STRING = "action_msgs/msg/GoalStatusArray", "std_msgs/msg/String"
 STORES = {"humble": Stores.ROS2_HUMBLE, "jazzy": Stores.ROS2_JAZZY, "kilted": Stores.ROS2_KILTED}
 """The ROS 2 distributions the bridge speaks (rosbags' typestores)."""

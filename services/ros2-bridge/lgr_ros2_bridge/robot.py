@@ -111,8 +111,8 @@ class RobotLink:
         }
         if s.ros2_instances_topic:
             endpoints["instances"] = sub(s.ros2_instances_topic, codec.IMAGE, rmw.SENSOR_QOS)
-            endpoints["labels"] = sub(s.ros2_instance_labels_topic, codec.STRING, rmw.Qos(durability=rmw.TRANSIENT_LOCAL,
-                                                                                          depth=1))
+            latched = rmw.Qos(durability=rmw.TRANSIENT_LOCAL, depth=1)
+            endpoints["labels"] = sub(s.ros2_instance_labels_topic, codec.STRING, latched)
         return endpoints
 
     def _subscriber(self, role: str, endpoint: Endpoint):
