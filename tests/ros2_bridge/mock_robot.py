@@ -98,9 +98,10 @@ class Counts:
 
 class MockRobot:
     def __init__(self, port: int, house: dict, start: RobotPose, *, width: int = 160, height: int = 120,
-                 hfov_deg: float = 60.0, depth_encoding: str = "16UC1", domain: int = 0, camera_hz: float = 15.0,
+                 hfov_deg: float = 45.0, depth_encoding: str = "16UC1", rgb_encoding: str = "rgb8", domain: int = 0,
+                 camera_hz: float = 15.0,
                  target: str = "") -> None:
-        self.domain, self.depth_encoding = domain, depth_encoding
+        self.domain, self.depth_encoding, self.rgb_encoding = domain, depth_encoding, rgb_encoding
         self.width, self.height = width, height
         config = zenoh.Config()
         config.insert_json5("mode", '"router"')
@@ -287,7 +288,7 @@ class MockRobot:
     def _camera(self, hz: float) -> None:
         while not self.stop.is_set():
             with self.lock:
-                pose = (round(self.x, 4), round(self.z, 4), round(self.heading, 2))
+                pose = (self.x, self.z, self.heading)
             stamp = time.time()
             if self._cache is None or self._cache[0] != pose:
                 self._cache = (pose, self.sim.render(*pose))
@@ -297,7 +298,8 @@ class MockRobot:
                 depth = np.where(np.isfinite(depth), np.rint(depth * 1000), 0).astype(np.uint16)
             else:
                 depth = np.where(np.isfinite(depth), depth, np.nan).astype(np.float32)
-            self._put("/camera/color/image_raw", self._image(stamp, frame.rgb, "rgb8"))
+            rgb = frame.rgb[:, :, ::-1] if self.rgb_encoding == "bgr8" else frame.rgb
+            self._put("/camera/color/image_raw", self._image(stamp, rgb, self.rgb_encoding))
             self._put("/camera/aligned_depth_to_color/image_raw", self._image(stamp, depth, self.depth_encoding))
             self._put("/camera/instances", self._image(stamp, frame.instances.astype(np.uint16), "16UC1"))
             self._put("/camera/color/camera_info", self._camera_info(stamp))
