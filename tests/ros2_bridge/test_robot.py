@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 import zenoh
+from lgr_common.errors import QueryTimeout
 from lgr_common.messages import CaptureCommand
 from lgr_common.metrics import Counters
 from rosbags.typesys import Stores, get_typestore
@@ -249,4 +250,24 @@ async def test_pose_from_tf_composes_map_odom_base(robot, robot_port) -> None:
         pose = link.latest_pose()
         assert (pose.x, pose.z, pose.heading_deg) == pytest.approx((1.0, 2.0, 0.0))
     finally:
+        link.close()
+
+
+async def test_cmd_vel_stamped_when_asked(robot, robot_port) -> None:
+    settings = Ros2BridgeSettings.load(ros2_connect=[f"tcp/127.0.0.1:{robot_port}"], ros2_cmd_vel_stamped=True,
+                                       ros2_turn_speed_dps=90.0, ros2_turn_timeout_s=0.3)
+    link = RobotLink(settings, Counters())
+    seen: list[zenoh.Sample] = []
+    subscriber = robot.session.declare_subscriber(key_of(0, "/cmd_vel", "geometry_msgs/msg/TwistStamped"), seen.append)
+    try:
+        await connected(robot, link)  # heading 0 (yaw 90 deg); asked for 90: it turns (and times out: no body here)
+        with pytest.raises(QueryTimeout, match="did not turn"):
+            await Bridge("robot0", link, settings, link.counters).turn_to(90.0)
+        def twists():
+            return [STORE.deserialize_cdr(s.payload.to_bytes(), "geometry_msgs/msg/TwistStamped") for s in seen]
+        await until(lambda: any(t.twist.angular.z == 0.0 for t in twists()))  # stopped after the turn
+        first = twists()[0]
+        assert first.header.frame_id == "base_link" and first.twist.angular.z < 0.0  # clockwise: negative yaw rate
+    finally:
+        subscriber.undeclare()
         link.close()

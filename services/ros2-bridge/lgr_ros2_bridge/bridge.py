@@ -130,10 +130,17 @@ class Bridge:
                 # A proportional turn, slowing over the last 30 degrees, never slower than a fifth.
                 rate = max_rate * min(1.0, max(abs(error) / 30.0, 0.2))
                 # LGR's heading grows clockwise; ROS's yaw counter-clockwise.
-                self.link.publish("cmd_vel", self.link.codec.twist(-math.copysign(rate, error)))
+                self._spin(-math.copysign(rate, error))
                 await asyncio.sleep(period)
         finally:
-            self.link.publish("cmd_vel", self.link.codec.twist(0.0))
+            self._spin(0.0)
+
+    def _spin(self, angular_z: float) -> None:
+        c, s = self.link.codec, self.settings
+        if s.ros2_cmd_vel_stamped:
+            self.link.publish("cmd_vel", c.twist_stamped(angular_z, s.ros2_base_frame, time.time()))
+        else:
+            self.link.publish("cmd_vel", c.twist(angular_z))
 
     async def _frame_after_settle(self) -> tuple[Frame, PoseSample]:
         s = self.settings

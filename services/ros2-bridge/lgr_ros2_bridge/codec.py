@@ -28,7 +28,7 @@ from lgr_ros2_bridge import rmw
 IMAGE, CAMERA_INFO, ODOMETRY, TF = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo", "nav_msgs/msg/Odometry",
                                     "tf2_msgs/msg/TFMessage")
 OCCUPANCY_GRID, POSE_STAMPED = "nav_msgs/msg/OccupancyGrid", "geometry_msgs/msg/PoseStamped"
-TWIST = "geometry_msgs/msg/Twist"
+TWIST, TWIST_STAMPED = "geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"
 GOAL_STATUS_ARRAY, STRING = "action_msgs/msg/GoalStatusArray", "std_msgs/msg/String"
 STORES = {"humble": Stores.ROS2_HUMBLE, "jazzy": Stores.ROS2_JAZZY, "kilted": Stores.ROS2_KILTED}
 """The ROS 2 distributions the bridge speaks (rosbags' typestores)."""
@@ -96,6 +96,9 @@ class Codec:
         vector = self.types["geometry_msgs/msg/Vector3"]
         return self.types[TWIST](linear=vector(x=float(linear_x), y=0.0, z=0.0),
                                  angular=vector(x=0.0, y=0.0, z=float(angular_z)))
+
+    def twist_stamped(self, angular_z: float, frame_id: str, stamp_s: float) -> object:
+        return self.types[TWIST_STAMPED](header=self.header(stamp_s, frame_id), twist=self.twist(angular_z))
 
     def occupancy_grid(self, state: MapState, frame_id: str, stamp_s: float) -> object:
         """The mapper's grid: unknown -1, free 0, occupied 100; row r is ROS y (LGR z), col c is x."""

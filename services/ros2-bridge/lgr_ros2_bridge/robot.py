@@ -105,7 +105,8 @@ class RobotLink:
             "pose": (sub(s.ros2_odom_topic, codec.ODOMETRY) if s.ros2_pose_source == "odom"
                      else sub(s.ros2_tf_topic, codec.TF, rmw.Qos(depth=100))),
             "status": sub(s.ros2_goal_status_topic, codec.GOAL_STATUS_ARRAY, rmw.STATUS_QOS),
-            "cmd_vel": pub(s.ros2_cmd_vel_topic, codec.TWIST, rmw.Qos(depth=10)),
+            "cmd_vel": pub(s.ros2_cmd_vel_topic, codec.TWIST_STAMPED if s.ros2_cmd_vel_stamped else codec.TWIST,
+                           rmw.Qos(depth=10)),
             "goal": pub(s.ros2_goal_topic, codec.POSE_STAMPED, rmw.Qos(depth=10)),
             "map": pub(s.ros2_map_topic, codec.OCCUPANCY_GRID, rmw.MAP_QOS),
         }

@@ -55,6 +55,8 @@ class Ros2BridgeSettings(LgrSettings):
     ros2_odom_topic: Topic = "/odom"
     ros2_tf_topic: Topic = "/tf"
     ros2_cmd_vel_topic: Topic = "/cmd_vel"
+    ros2_cmd_vel_stamped: bool = False
+    """geometry_msgs/TwistStamped on the velocity topic (Nav2's default from Kilted on) instead of Twist."""
     ros2_map_topic: Topic = "/lgr/map"
     ros2_goal_topic: Topic = "/goal_pose"
     ros2_goal_status_topic: Topic = "/navigate_to_pose/_action/status"
