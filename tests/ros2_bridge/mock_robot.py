@@ -5,8 +5,9 @@ sources, not against itself):
 
 - every endpoint is announced with a liveliness token; the graph is read back from the tokens
   of others as `Entity::make` parses them (liveliness_utils.cpp);
-- a subscriber drops a sample without an attachment (rmw_subscription_data.cpp), and here also
-  one whose attachment gid is not the XXH3-128 of a publisher token on that topic;
+- a subscriber drops a sample without an attachment (rmw_subscription_data.cpp), and keeps the
+  gid of every sample it takes, which must be the XXH3-128 of a publisher token on that topic
+  (checked once the tokens are in: a token and the first samples travel separately);
 - it publishes camera frames (rgb8, depth 16UC1 millimetres or 32FC1 metres, an instance id
   image and its labels), CameraInfo and /odom, rendered by lgr_simulator's `Simulator` in a
   ProcTHOR house;
@@ -90,7 +91,6 @@ def parse_token(key: str) -> Token:
 @dataclass
 class Counts:
     dropped_no_attachment: int = 0
-    dropped_unknown_gid: int = 0
     received: dict[str, int] = field(default_factory=dict)
     goals: int = 0
     maps: int = 0
@@ -111,6 +111,7 @@ class MockRobot:
         self.zid = str(self.session.zid())
         self.counts = Counts()
         self.graph: dict[str, Token] = {}
+        self.senders: dict[str, set[bytes]] = {}
         self.lock = threading.RLock()
         render = RenderConfig(renderer="tiny", meshes=False, width=width, height=height, hfov_deg=hfov_deg, views=8)
         self.sim = Simulator("mock", SimulatorConfig(render=render))
@@ -183,12 +184,8 @@ class MockRobot:
                 return
             data = attachment.to_bytes()
             _, _, size = struct.unpack_from("<qqB", data)
-            sender = data[17:17 + size]
             with self.lock:
-                known = {gid(t.key) for t in self.graph.values() if t.kind == "MP" and t.topic == topic}
-            if sender not in known:
-                self.counts.dropped_unknown_gid += 1
-                return
+                self.senders.setdefault(topic, set()).add(data[17:17 + size])
             self.counts.received[topic] = self.counts.received.get(topic, 0) + 1
             handler(STORE.deserialize_cdr(sample.payload.to_bytes(), msgtype))
 
@@ -208,6 +205,16 @@ class MockRobot:
                 self.graph.pop(key, None)
                 return
             self.graph[key] = parse_token(key)  # raises (and so fails the test's checks) on a malformed one
+
+    def unknown_senders(self) -> dict[str, set[bytes]]:
+        """Per topic, the gids of taken samples that no publisher token on that topic hashes to."""
+        with self.lock:
+            out = {}
+            for topic, senders in self.senders.items():
+                known = {gid(t.key) for t in self.graph.values() if t.kind == "MP" and t.topic == topic}
+                if senders - known:
+                    out[topic] = senders - known
+            return out
 
     def tokens_of(self, node: str) -> list[Token]:
         with self.lock:

@@ -134,7 +134,9 @@ async def test_an_episode_through_the_bridge_and_a_mock_rmw_zenoh_robot(quiet_ra
         assert math.isclose(result.path_length_m, robot.path_m, rel_tol=0.05, abs_tol=0.05)
 
         # -- every sample the bridge sent passed the robot's rmw_zenoh rules --------------------------
-        assert robot.counts.dropped_no_attachment == 0 and robot.counts.dropped_unknown_gid == 0
+        assert robot.counts.dropped_no_attachment == 0
+        assert robot.unknown_senders() == {}  # every gid is that of the bridge's publisher token on the topic
+        assert set(robot.senders) == {"/cmd_vel", "/goal_pose", "/lgr/map"}
         assert robot.counts.received.get("/goal_pose", 0) == robot.counts.goals
         assert robot.counts.received.get("/cmd_vel", 0) > 0
         assert robot.counts.maps >= 1

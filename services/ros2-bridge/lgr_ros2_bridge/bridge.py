@@ -127,8 +127,10 @@ class Bridge:
                     raise QueryTimeout(f"the robot did not turn to {heading_deg:.0f} deg within "
                                        f"{s.ros2_turn_timeout_s:g} s (still {error:+.1f} deg off; is "
                                        f"{s.ros2_cmd_vel_topic} driving it?)", heading=heading_deg)
-                # A proportional turn, slowing over the last 30 degrees, never slower than a fifth.
-                rate = max_rate * min(1.0, max(abs(error) / 30.0, 0.2))
+                # Proportional: half the error per command period (so a late odometry or a slow
+                # loop overshoots little), at most the turn speed, at least half the tolerance per period.
+                rate = min(max_rate, max(math.radians(abs(error)) / (2 * period),
+                                         math.radians(s.ros2_turn_tolerance_deg) / (2 * period)))
                 # LGR's heading grows clockwise; ROS's yaw counter-clockwise.
                 self._spin(-math.copysign(rate, error))
                 await asyncio.sleep(period)
