@@ -11,12 +11,13 @@ import subprocess
 import sys
 import tomllib
 from functools import cache
-from importlib.metadata import distribution, entry_points
+from importlib.metadata import entry_points
 from pathlib import Path
 
 import pytest
 
 from tests.deploy.compose_model import REPO, argv, dockerfile_command, load
+from tests.eval.evaluator_image import requirements
 
 COMPOSE = load("docker-compose.yml")
 SERVICES = COMPOSE["services"]
@@ -90,21 +91,7 @@ def check_lgr_command(command: list[str], packages: set[str]) -> None:
 
 def image_requirements(*packages: str) -> set[str]:
     """Every distribution an image pulls in: its packages and their requirements, transitively."""
-    todo, seen = ["lgr-common", "lgr-cli", *packages], set()
-    while todo:
-        name = todo.pop().lower().replace("_", "-")
-        if name in seen:
-            continue
-        seen.add(name)
-        try:
-            requires = distribution(name).requires or []
-        except Exception:
-            continue
-        for requirement in requires:
-            if "extra ==" in requirement:
-                continue
-            todo.append(re.split(r"[ ;<>=!~\[(]", requirement, maxsplit=1)[0])
-    return seen
+    return requirements("lgr-common", "lgr-cli", *packages)
 
 
 @pytest.mark.parametrize("name", sorted(BUILT))
