@@ -1,17 +1,20 @@
 """Gemma 3 (the text model) in plain torch, read from a GGUF file: what the `llm` backend runs,
-with no C++ to build. The GGUF file is read by the `gguf` package (pure Python), its quantised
-tensors are dequantised once to float32, and the forward pass and the tokenizer follow
-llama.cpp's own (`src/models/gemma3.cpp`, `src/llama-vocab.cpp`), so the answers are those the
-same file gives under llama.cpp: same token ids, the same next-token log-probabilities to within
-float rounding (`benchmarks/bench_ranker.py fidelity` measures it on the held-in cases).
+with no C++ to build. The file is read here (`read_gguf`), its quantised tensors are dequantised
+once to float32 by the `gguf` package (pure Python), and the forward pass and the tokenizer
+follow llama.cpp's own (`src/models/gemma3.cpp`, `src/llama-vocab.cpp`): the same token ids as
+llama.cpp, and the forward pass of transformers' Gemma 3 to 1e-4 (tests/ranker/test_ranker_gemma.py).
+llama.cpp itself rounds the activations to 8 bits inside its quantised products, so its
+log-probabilities differ from these by up to a few tenths; `benchmarks/bench_ranker.py llm`
+measures how often the answers still agree on the held-in cases (ranker README).
 
-    GemmaModel.load(path)       the weights and hyper-parameters of one GGUF file
-    GemmaModel.next_logits      one forward pass -> the logits at the last position
+    read_gguf(path)             the metadata, the tensor table and the bytes of a GGUF file
+    GemmaModel.load(path)       the weights and hyper-parameters of one Gemma 3 file
+    GemmaModel.run(tokens)      one forward pass -> the logits at the last position, and a Prefix
     SpmTokenizer                llama.cpp's SentencePiece (SPM) tokenizer from the file's vocabulary
 
 Only what the ranker needs is here: one sequence at a time, the whole prompt in one pass, the
 last position's logits (never 262k-wide rows for every token), a cached prefix for the
-continuations of the same prompt (`prefix` below).
+continuations of the same prompt (`Prefix`).
 """
 
 from __future__ import annotations
