@@ -106,17 +106,17 @@ def breakdown(repeat: int = 24) -> dict[str, tuple[float, float]]:
         sim.reset(ResetCommand(episode_id="bench", house=REF, start=start)).raise_for_error()
         world = sim._world_for(sim._loaded)
         client, render = world.client, world.render_config
-        view = client.computeViewMatrix([start.x, -start.z, 0.88], [start.x + 1, -start.z, 0.88], [0, 0, 1])
+        views = [world.camera(start.x, start.z, 45.0 * k)[1] for k in range(8)]
         kind = pybullet.ER_BULLET_HARDWARE_OPENGL if world.renderer == "egl" else pybullet.ER_TINY_RENDERER
 
-        def camera(flags: int) -> None:
-            client.getCameraImage(render.width, render.height, view, world._projection, renderer=kind, flags=flags,
-                                  shadow=0)
+        def camera(k: int, flags: int) -> None:  # the call World.render makes, for the same 8 views
+            client.getCameraImage(render.width, render.height, views[k], world._projection, renderer=kind,
+                                  flags=flags, shadow=0, lightDirection=world.lighting.direction)
 
         frames = [world.render(start.x, start.z, 45.0 * k) for k in range(8)]
         stages = {
-            "camera_with_segmentation": lambda k: camera(pybullet.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX),
-            "camera_without_segmentation": lambda k: camera(pybullet.ER_NO_SEGMENTATION_MASK),
+            "camera_with_segmentation": lambda k: camera(k, pybullet.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX),
+            "camera_without_segmentation": lambda k: camera(k, pybullet.ER_NO_SEGMENTATION_MASK),
             "frame": lambda k: world.render(start.x, start.z, 45.0 * k),
             "encode_rgb": lambda k: imaging.encode_rgb(frames[k].rgb),
             "encode_depth": lambda k: imaging.encode_depth(frames[k].depth_m),

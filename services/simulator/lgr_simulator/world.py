@@ -226,13 +226,18 @@ class World:
             lookup[body, 1:n + 1] = instance_of_link[first:first + n]
         return lookup
 
-    def render(self, x: float, z: float, heading_deg: float) -> Frame:
+    def camera(self, x: float, z: float, heading_deg: float) -> tuple[np.ndarray, list[float]]:
+        """The camera's pose in the world (4x4, our frame) and pybullet's view matrix for it."""
         render = self.render_config
         transform = camera_to_world((x, render.camera_height_m, z), heading_deg, render.pitch_deg)
         eye = _to_bullet(*transform[:3, 3])
         forward = _to_bullet(*transform[:3, 2])
         up = _to_bullet(*(-transform[:3, 1]))
-        view = self.client.computeViewMatrix(eye, [e + f for e, f in zip(eye, forward)], up)
+        return transform, self.client.computeViewMatrix(eye, [e + f for e, f in zip(eye, forward)], up)
+
+    def render(self, x: float, z: float, heading_deg: float) -> Frame:
+        render = self.render_config
+        transform, view = self.camera(x, z, heading_deg)
         if self.renderer == "egl" and getattr(_EGL_CURRENT, "world", lambda: None)() is not self:
             raise RuntimeError("this World is closed, or its EGL context is not current on this thread (another "
                                "EGL World was loaded or closed here since): one EGL World per thread")
