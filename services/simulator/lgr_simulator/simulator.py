@@ -44,6 +44,7 @@ from lgr_common.messages import (
 from lgr_simulator.config import SimulatorConfig
 from lgr_simulator.groundtruth import GroundTruth, resolve_type
 from lgr_simulator.house import House, digest_of, house_json, parse_house
+from lgr_simulator.strata import with_stratum
 from lgr_simulator.world import Frame, World
 
 log = logging.getLogger(__name__)
@@ -193,8 +194,11 @@ class Simulator:
     def episodes(self, query: EpisodesQuery) -> EpisodesResult:
         try:
             loaded = HOUSES.load(query.house, self.config)
-            episodes = loaded.ground_truth.episodes(query.house.house_id, query.count, query.seed, query.targets,
-                                                    query.min_geodesic_m)
+            truth = loaded.ground_truth
+            episodes = truth.episodes(query.house.house_id, query.count, query.seed, query.targets,
+                                      query.min_geodesic_m)
+            if query.strata:
+                episodes = [with_stratum(truth, episode) for episode in episodes]
         except LgrError as exc:
             return EpisodesResult(error=exc.info())
         return EpisodesResult(episodes=episodes)

@@ -103,6 +103,13 @@ def classify_episode(truth: GroundTruth, episode: EpisodeSpec) -> Stratum:
     return classify(truth, episode.start.x, episode.start.z, episode.target_type or episode.target)
 
 
+def with_stratum(truth: GroundTruth, episode: EpisodeSpec) -> EpisodeSpec:
+    """The episode with its `stratum` and `wrong_branches` set (what `EpisodesQuery(strata=True)`
+    answers: the evaluator reports SPL per stratum, in every mode)."""
+    s = classify_episode(truth, episode)
+    return episode.model_copy(update={"stratum": s.stratum, "wrong_branches": s.wrong_branches})
+
+
 def target_group(target_type: str) -> str:
     """`room_specific` or `exploration` (TARGET_GROUPS) for a type or label; `other` otherwise."""
     object_type = resolve_type(target_type) or target_type

@@ -69,7 +69,7 @@ from lgr_perception.config import NoiseModel
 from lgr_eval.backends.services import ServicesRobot
 from lgr_eval.bounds import rankers as bounds
 from lgr_eval.bounds.variants import PROFILE_ENV, PROFILES, Variant, parse_variant
-from lgr_eval.episodes.plan import Episodes, collect
+from lgr_eval.episodes.plan import Episodes, collect, episodes_query
 from lgr_eval.episodes.tasks import EpisodeTask
 from lgr_eval.measures.near_target import NearTracker, explain
 
@@ -438,14 +438,17 @@ class InProcessStack:
         self.near = NearTracker(self.success_distance_m) if self._target_type is not None else None
 
 
-async def sample_inprocess(houses: list[HouseRef], count: int, seed: int) -> Episodes:
-    """The episodes of each house, from a simulator of this process (the service's own sampler)."""
+async def sample_inprocess(houses: list[HouseRef], count: int, seed: int, targets: tuple[str, ...] | None = None,
+                           min_geodesic_m: float = 3.0) -> Episodes:
+    """The episodes of each house, with their strata, from a simulator of this process (the
+    service's own sampler)."""
     from lgr_simulator.settings import SimulatorSettings
     from lgr_simulator.simulator import Simulator
 
     simulator = Simulator("sampler", SimulatorSettings.load().config())
     try:
-        return collect(houses, [simulator.episodes(EpisodesQuery(house=h, count=count, seed=seed)) for h in houses])
+        return collect(houses, [simulator.episodes(episodes_query(h, count, seed, targets, min_geodesic_m))
+                                for h in houses])
     finally:
         simulator.close()
 

@@ -6,13 +6,15 @@
     lgr eval --set report --episodes 50 --policies random,lgr-fused,lgr-fused@oracle,lgr-fused@shuffled+perfect \\
              --seed 0 --out results/report --jobs 2 --resume
 
-`--set tuning|report` picks the protocol's fixed house sets (`episodes/sets.py`); a policy may name
+`--set tuning|report|tuning-branching|report-branching` picks the protocol's fixed house sets
+(`episodes/sets.py`; `--targets` and `--min-geodesic` narrow the episodes); a policy may name
 the ranker behind it and the perception noise (`POLICY[@RANKER][+NOISE]`, `bounds/variants.py`; the
 evaluation-only rankers are in `bounds/rankers.py`); `--profile paper` runs the paper's choices.
 Success is Habitat's: the robot's own stop within 1.0 m of an instance (DESIGN §7).
 
 Episodes come from the simulator's sampler (seeded, geodesic start-target distance >= 3 m), the
-same set for every policy. Each is: reset the simulator, let the navigator drive, judge with the
+same set for every policy, each with its stratum (`lgr_simulator.strata`: summary.md reports SPL
+per stratum and per target group). Each is: reset the simulator, let the navigator drive, judge with the
 simulator's ground truth. `--mode inprocess` runs the services themselves in this process, on a LoopbackBus (J worker
 processes with `--jobs J`, or Ray tasks on a cluster with `--executor ray`: `executors/ray_cluster.py`);
 `--mode services` drives the running services (`lgr up`) with J robots at once. All give the
@@ -51,11 +53,14 @@ from lgr_eval.results.report import sort_records, summary_markdown, write_result
 
 log = logging.getLogger(__name__)
 POLICIES = "random,nearest,lgr,lgr-fused"
+DEFAULT_MIN_GEODESIC_M = 3.0
+"""The protocol's least start-target geodesic (Plan.min_geodesic_m's default)."""
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     """The arguments, checked, with `memory_modes`, `policy_list` (the variants), `compare_pairs`,
-    `house` (each house once) and `checked_houses` (those of `--houses-from`) added."""
+    `house` (each house once), `checked_houses` (those of `--houses-from`) and `target_types`
+    (`--targets` as ProcTHOR types, or None) added."""
     parser = _parser()
     args = parser.parse_args(argv)
     args.memory_modes = [m.strip() for m in args.memory.split(",") if m.strip()]
@@ -72,6 +77,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error("--episodes and --jobs must be >= 1")
     if args.recycle_every < 0:
         parser.error("--recycle-every must be >= 0")
+    args.target_types = _targets(parser, args)
     args.house, args.checked_houses = _houses(parser, args)
     if args.houses_from and args.mode == "services":
         try:
@@ -89,7 +95,8 @@ def _parser() -> argparse.ArgumentParser:
                         help="every house JSON of a folder (or a glob; repeatable); those that fail "
                              "`lgr house check` are skipped and listed (houses.py)")
     parser.add_argument("--set", choices=sorted(SETS), dest="house_set",
-                        help="a fixed house set of the protocol (tuning or report; navigator README)")
+                        help="a fixed house set of the protocol (tuning, report, tuning-branching, "
+                             "report-branching; navigator README)")
     parser.add_argument("--houses-dir", type=Path, default=Path("data/houses"), help="where the set's real houses are")
     parser.add_argument("--generated-dir", type=Path, default=Path("results/houses"),
                         help="where the set's generated houses are written (once, from their seeds)")
@@ -101,6 +108,11 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--profile", choices=sorted(PROFILES), default="default",
                         help="core settings of the run: default, or the paper's choices (navigator README)")
     parser.add_argument("--episodes", type=int, default=10, help="episodes per house (default 10)")
+    parser.add_argument("--targets", default=None, metavar="A,B,...",
+                        help="draw targets from these object types only (types or labels, e.g. bed,toilet,sofa; "
+                             "default: every target type the house holds)")
+    parser.add_argument("--min-geodesic", type=float, default=DEFAULT_MIN_GEODESIC_M, metavar="M",
+                        help=f"least geodesic start-target distance in metres (default {DEFAULT_MIN_GEODESIC_M:g})")
     parser.add_argument("--policies", default=POLICIES, help=f"comma-separated (default {POLICIES})")
     parser.add_argument("--seed", type=int, default=0, help="episode sampling and policy seed")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
@@ -181,6 +193,31 @@ def _variants(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list
     return names
 
 
+def _targets(parser: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[str, ...] | None:
+    """`--targets` as ProcTHOR types (a type or its plain-words label, each once), None when not
+    given; and `--min-geodesic` checked. The sequences study samples its own queries."""
+    from lgr_common.vocabulary import LABELS, type_of
+
+    if args.min_geodesic < 0:
+        parser.error(f"--min-geodesic must be >= 0 (got {args.min_geodesic:g})")
+    if args.sequence and (args.targets is not None or args.min_geodesic != DEFAULT_MIN_GEODESIC_M):
+        parser.error("--targets and --min-geodesic choose single episodes (not --sequence)")
+    if args.targets is None:
+        return None
+    types: list[str] = []
+    for name in (t.strip() for t in args.targets.split(",")):
+        if not name:
+            continue
+        object_type = name if name in LABELS else type_of(name)
+        if object_type is None:
+            parser.error(f"--targets: unknown object {name!r} (a ProcTHOR type such as Toilet, or its label: toilet)")
+        if object_type not in types:
+            types.append(object_type)
+    if not types:
+        parser.error("--targets: give at least one object type (e.g. bed,toilet,sofa)")
+    return tuple(types)
+
+
 def _compare_pairs(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[tuple[str, str]]:
     pairs = []
     for pair in (p.strip() for p in args.compare.split(",") if p.strip()):
@@ -210,7 +247,7 @@ def _houses(parser: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[
         checked.update(found)
         houses.extend(found)
     if not houses:
-        parser.error("give --house FILE (repeatable), --houses-from DIR|GLOB or --set tuning|report")
+        parser.error("give --house FILE (repeatable), --houses-from DIR|GLOB or --set NAME")
     for house in houses:
         if not house.is_file():
             parser.error(f"no such house file: {house}")
@@ -249,7 +286,8 @@ def plan(args: argparse.Namespace) -> Plan:
     return Plan(houses=tuple(args.house), episodes=args.episodes, policies=tuple(args.policy_list), seed=args.seed,
                 out=args.out, checked_houses=frozenset(args.checked_houses), jobs=args.jobs, pictures=args.pictures,
                 max_viewpoints=args.max_viewpoints, max_distance_m=args.max_distance,
-                recycle_every=args.recycle_every, ray=ray)
+                recycle_every=args.recycle_every, ray=ray, targets=args.target_types,
+                min_geodesic_m=args.min_geodesic)
 
 
 def executor(plan: Plan, mode: str, recording: EvalRecording | None) -> Executor:
@@ -328,6 +366,7 @@ def main(argv: list[str] | None = None) -> int:
     ran, resumed = progress.ran, len(records) - progress.ran
     meta = {"command": command, "mode": args.mode, "executor": args.executor, "seed": args.seed, "jobs": args.jobs,
             "set": args.house_set, "profile": args.profile,
+            "targets": list(args.target_types) if args.target_types else None, "min_geodesic_m": args.min_geodesic,
             "houses": [str(h) for h in houses], "policies": args.policy_list, "episodes_per_house": args.episodes,
             "wall_s": round(wall_s, 1), "episodes_run": ran, "resumed": resumed,
             "episodes_per_minute": round(ran / wall_s * 60, 2) if wall_s and ran else None, **extra}

@@ -8,7 +8,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from lgr_common.messages import EpisodeSpec, HouseRef
+from lgr_common.messages import EpisodeSpec, EpisodesQuery, HouseRef
 
 from lgr_eval.episodes.tasks import EpisodeTask
 
@@ -54,6 +54,19 @@ class Plan:
     """Worker processes are replaced after this many episodes (0: never)."""
     ray: RayOptions | None = None
     """Set: the episodes run as Ray tasks (`--executor ray`)."""
+    targets: tuple[str, ...] | None = None
+    """ProcTHOR types the episodes' targets are drawn from (`--targets`); None: the sampler's
+    default vocabulary (every target type the house holds reachably)."""
+    min_geodesic_m: float = 3.0
+    """Least geodesic start-target distance (`--min-geodesic`); 3.0 is the protocol's."""
+
+
+def episodes_query(house: HouseRef, count: int, seed: int, targets: tuple[str, ...] | list[str] | None = None,
+                   min_geodesic_m: float = 3.0) -> EpisodesQuery:
+    """What the evaluator asks the simulator's sampler for a house: the episodes, each with its
+    stratum (issue 32). The defaults are today's protocol: the same episodes, byte for byte."""
+    return EpisodesQuery(house=house, count=count, seed=seed, targets=list(targets) if targets else None,
+                         min_geodesic_m=min_geodesic_m, strata=True)
 
 
 def house_ref(path: Path, inline: bool) -> HouseRef:

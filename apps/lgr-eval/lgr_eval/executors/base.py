@@ -31,8 +31,9 @@ class Sampled:
     skipped: list[dict] = field(default_factory=list)
 
 
-Sampler = Callable[[list[HouseRef], int, int], Awaitable[Episodes]]
-"""`(houses, episodes per house, seed) -> Episodes`: the simulator's episode sampler."""
+Sampler = Callable[[list[HouseRef], int, int, tuple[str, ...] | None, float], Awaitable[Episodes]]
+"""`(houses, episodes per house, seed, targets, min geodesic m) -> Episodes`: the simulator's
+episode sampler (`plan.episodes_query` is what it asks)."""
 
 
 class Executor(Protocol):
@@ -51,4 +52,4 @@ async def sample_here(plan: Plan, sampler: Sampler, inline: bool) -> Sampled:
     (houses inline for services that may run elsewhere, as paths for this process)."""
     houses, skipped = skip_failing(list(plan.houses), set(plan.checked_houses))
     refs = [house_ref(p, inline) for p in houses]
-    return Sampled(houses, await sampler(refs, plan.episodes, plan.seed), skipped)
+    return Sampled(houses, await sampler(refs, plan.episodes, plan.seed, plan.targets, plan.min_geodesic_m), skipped)

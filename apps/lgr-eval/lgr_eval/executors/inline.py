@@ -10,10 +10,10 @@ import time
 from collections.abc import Awaitable, Callable
 
 from lgr_common.errors import LgrError
-from lgr_common.messages import EpisodesQuery, HouseRef
+from lgr_common.messages import HouseRef
 
 from lgr_eval.backends.recording import EvalRecording
-from lgr_eval.episodes.plan import Episodes, Plan, collect
+from lgr_eval.episodes.plan import Episodes, Plan, collect, episodes_query
 from lgr_eval.episodes.progress import Progress
 from lgr_eval.episodes.runner import Backend, run_guarded
 from lgr_eval.episodes.tasks import EpisodeTask
@@ -75,11 +75,12 @@ def services(jobs: int, recording: EvalRecording | None, ready_timeout_s: float 
         recording.watch(bus)
         robots = [recording.backend(robot) for robot in robots]
 
-    async def sample(houses: list[HouseRef], count: int, seed: int) -> Episodes:
+    async def sample(houses: list[HouseRef], count: int, seed: int, targets: tuple[str, ...] | None = None,
+                     min_geodesic_m: float = 3.0) -> Episodes:
         results = []
         for house in houses:
             results.append(await _retry(lambda h=house: robot0.episodes(
-                EpisodesQuery(house=h, count=count, seed=seed)), ready_timeout_s))
+                episodes_query(h, count, seed, targets, min_geodesic_m)), ready_timeout_s))
         return collect(houses, results)
 
     async def close() -> None:

@@ -52,9 +52,9 @@ import ray
 from ray.exceptions import RayError
 
 from lgr_common.errors import LgrError
-from lgr_common.messages import EpisodeSpec, EpisodesQuery, HouseRef
+from lgr_common.messages import EpisodeSpec, HouseRef
 
-from lgr_eval.episodes.plan import Plan, RayOptions, house_ref
+from lgr_eval.episodes.plan import Plan, RayOptions, episodes_query, house_ref
 from lgr_eval.episodes.progress import Progress
 from lgr_eval.episodes.runner import run_task
 from lgr_eval.episodes.tasks import EpisodeRecord, EpisodeTask
@@ -159,7 +159,8 @@ class _Worker:
 
 
 @ray.remote(num_cpus=1)
-def _prepare(house_id: str, file: str, box: list, count: int, seed: int, check: bool) -> tuple:
+def _prepare(house_id: str, file: str, box: list, count: int, seed: int, check: bool,
+             targets: tuple[str, ...] | None = None, min_geodesic_m: float = 3.0) -> tuple:
     """`(episodes, None)`, or `(None, problem)` for a house that fails the check, or
     `(None, ErrorInfo)` when sampling fails."""
     _Worker.start()
@@ -175,8 +176,8 @@ def _prepare(house_id: str, file: str, box: list, count: int, seed: int, check: 
         from lgr_simulator.simulator import Simulator
 
         _Worker.sampler = Simulator("sampler", SimulatorSettings.load().config())
-    result = _Worker.sampler.episodes(EpisodesQuery(house=HouseRef(house_id=house_id, house=data), count=count,
-                                                    seed=seed))
+    result = _Worker.sampler.episodes(episodes_query(HouseRef(house_id=house_id, house=data), count, seed, targets,
+                                                     min_geodesic_m))
     if result.error is not None:
         return None, result.error
     return result.episodes, None
@@ -225,12 +226,13 @@ def ship_houses(paths: list[Path], report: RayReport) -> dict[str, ray.ObjectRef
 
 
 def sample(paths: list[Path], refs: dict[str, ray.ObjectRef], count: int, seed: int, checked: set[Path],
-           retries: int = RETRIES) -> tuple[dict[str, list[EpisodeSpec]], list[dict]]:
+           retries: int = RETRIES, targets: tuple[str, ...] | None = None,
+           min_geodesic_m: float = 3.0) -> tuple[dict[str, list[EpisodeSpec]], list[dict]]:
     """The episodes of every house (in `paths` order) and the houses skipped: those of `checked`
     that fail `lgr house check` or cannot be sampled. A house not in `checked` whose sampling
     fails stops the run, as with the local sampler."""
     futures = [_prepare.options(max_retries=retries, name=f"lgr-sample {p.stem}").remote(
-        p.stem, str(p), [refs[p.stem]], count, seed, p in checked) for p in paths]
+        p.stem, str(p), [refs[p.stem]], count, seed, p in checked, targets, min_geodesic_m) for p in paths]
     episodes, skipped = {}, []
     for path, future in zip(paths, futures):
         try:
@@ -366,7 +368,7 @@ class RayCluster:
         self.report = connect(self.options.address, plan.jobs)
         self.refs = ship_houses(list(plan.houses), self.report)
         specs, skipped = sample(list(plan.houses), self.refs, plan.episodes, plan.seed, set(plan.checked_houses),
-                                self.options.retries)
+                                self.options.retries, plan.targets, plan.min_geodesic_m)
         houses = [p for p in plan.houses if p.stem in specs]
         return Sampled(houses, {p.stem: (house_ref(p, inline=False), specs[p.stem]) for p in houses}, skipped)
 

@@ -7,9 +7,9 @@ or the navigator's policy.
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, model_serializer, model_validator
 
 from lgr_common.errors import ErrorInfo, from_info
 from lgr_common.messages.base import Message, Model
@@ -89,8 +89,19 @@ class MoveResult(Result):
     waypoints_reached: int = 0
 
 
+def _leave_out_unset(data: dict, added: tuple[str, ...], unset: object) -> dict:
+    """Fields added to a message after its first version are left out of its JSON while they hold
+    their default, so a reader of the first shape (which refuses unknown fields) still reads
+    what a new writer sends it unless it asked for the addition."""
+    for name in added:
+        if name in data and data[name] == unset:
+            del data[name]
+    return data
+
+
 class EpisodeSpec(Model):
-    """One ObjectNav episode: (house, start pose, target type), with its geodesic l*."""
+    """One ObjectNav episode: (house, start pose, target type), with its geodesic l*, and, when
+    the query asked for them (`EpisodesQuery.strata`), its stratum (issue 32)."""
 
     house_id: str
     index: Annotated[int, Field(ge=0)]
@@ -101,6 +112,15 @@ class EpisodeSpec(Model):
     target_type: str
     """ProcTHOR object type ("Toilet"), what the simulator judges."""
     shortest_path_m: Annotated[float, Field(ge=0)]
+    stratum: Literal["start_room", "no_decision", "decision"] | None = None
+    """Where room-level knowledge can matter on the way (`lgr_simulator.strata`): the target in
+    the start room, no room with a wrong branch on the shortest path, or at least one."""
+    wrong_branches: Annotated[int, Field(ge=0)] | None = None
+    """(path room, off-path neighbour) pairs before the target's room (`lgr_simulator.strata`)."""
+
+    @model_serializer(mode="wrap")
+    def _serialize(self, handler):
+        return _leave_out_unset(handler(self), ("stratum", "wrong_branches"), None)
 
 
 class EpisodesQuery(Message):
@@ -110,6 +130,14 @@ class EpisodesQuery(Message):
     targets: list[str] | None = None
     """Object types allowed as targets; None means the default target vocabulary."""
     min_geodesic_m: Annotated[float, Field(ge=0)] = 3.0
+    strata: bool = False
+    """Also classify each episode (`EpisodeSpec.stratum`, `wrong_branches`). Added after the
+    first shape: left out of the JSON when false, so an older simulator still answers a query
+    that does not ask for strata (one that asks needs a simulator that knows the field)."""
+
+    @model_serializer(mode="wrap")
+    def _serialize(self, handler):
+        return _leave_out_unset(handler(self), ("strata",), False)
 
 
 class EpisodesResult(Result):
