@@ -129,6 +129,15 @@ TARGET_TYPES: tuple[str, ...] = ("Bed", "Chair", "HousePlant", "Sofa", "Televisi
 """The default target vocabulary: the HM3D ObjectNav categories (bed, chair, plant, sofa, tv,
 toilet) as ProcTHOR types."""
 
+TARGET_GROUPS: dict[str, tuple[str, ...]] = {
+    "room_specific": ("Bed", "Toilet", "Sofa"),
+    "exploration": ("Television", "Chair", "HousePlant"),
+}
+"""Issue 32's split of the HM3D targets: bed (100 % in bedrooms), toilet (100 % in bathrooms)
+and sofa (82 % in living rooms) carry room knowledge; TV (49 % in living rooms), chair (36 %)
+and plant (35 %) are mostly found by exploring (measured over 32 houses). Here, not in the
+simulator, because the evaluator's report reads it in every mode."""
+
 _TYPE_OF: dict[str, str] = {label: t for t, label in LABELS.items()}
 
 
@@ -143,3 +152,9 @@ def label_of(object_type: str) -> str:
 def type_of(label: str) -> str | None:
     """The ProcTHOR object type of a plain-words label, or None when it is not in the table."""
     return _TYPE_OF.get(label.strip().lower())
+
+
+def target_group(target: str) -> str:
+    """`room_specific` or `exploration` (TARGET_GROUPS) for a type or its label; `other` otherwise."""
+    object_type = target if target in LABELS else (type_of(target) or target)
+    return next((name for name, types in TARGET_GROUPS.items() if object_type in types), "other")

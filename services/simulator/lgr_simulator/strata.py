@@ -30,17 +30,11 @@ from dataclasses import dataclass
 
 from lgr_common.messages import EpisodeSpec
 
+# Defined once in lgr_common (the evaluator's report reads them in every mode), named here too.
+from lgr_common.messages.commands import STRATA
+from lgr_common.vocabulary import TARGET_GROUPS, target_group  # noqa: F401
+
 from lgr_simulator.groundtruth import GroundTruth, resolve_type
-
-STRATA: tuple[str, ...] = ("start_room", "no_decision", "decision")
-
-TARGET_GROUPS: dict[str, tuple[str, ...]] = {
-    "room_specific": ("Bed", "Toilet", "Sofa"),
-    "exploration": ("Television", "Chair", "HousePlant"),
-}
-"""The issue's split of the HM3D targets: bed (100 % in bedrooms), toilet (100 % in bathrooms)
-and sofa (82 % in living rooms) carry room knowledge; TV (49 % in living rooms), chair (36 %)
-and plant (35 %) are mostly found by exploring (issue 32, measured over 32 houses)."""
 
 
 @dataclass(frozen=True)
@@ -108,12 +102,6 @@ def with_stratum(truth: GroundTruth, episode: EpisodeSpec) -> EpisodeSpec:
     answers: the evaluator reports SPL per stratum, in every mode)."""
     s = classify_episode(truth, episode)
     return episode.model_copy(update={"stratum": s.stratum, "wrong_branches": s.wrong_branches})
-
-
-def target_group(target_type: str) -> str:
-    """`room_specific` or `exploration` (TARGET_GROUPS) for a type or label; `other` otherwise."""
-    object_type = resolve_type(target_type) or target_type
-    return next((name for name, types in TARGET_GROUPS.items() if object_type in types), "other")
 
 
 def summarize(strata: Iterable[Stratum]) -> dict[str, float]:

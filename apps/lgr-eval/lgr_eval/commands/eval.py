@@ -372,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
             "episodes_per_minute": round(ran / wall_s * 60, 2) if wall_s and ran else None, **extra}
     results = write_results(args.out, sort_records(records, args.policy_list), meta, args.compare_pairs)
     print(summary_markdown(results["summary"], meta, results["paired_vs_random"], results["near_target"],
-                           results.get("compared")))
+                           results.get("compared"), results.get("strata")))
     pictures = sorted((args.out / "pictures").glob("*.png")) if (args.out / "pictures").is_dir() else []
     print(f"results: {args.out / 'results.json'}\nsummary: {args.out / 'summary.md'}")
     if pictures:

@@ -31,7 +31,7 @@ from lgr_common.messages import (
 from lgr_navigator.measures import EpisodeOutcome, measure_episode
 
 from lgr_eval.bounds.variants import parse_variant
-from lgr_eval.episodes.tasks import EpisodeRecord, EpisodeTask, unjudged
+from lgr_eval.episodes.tasks import EpisodeRecord, EpisodeTask, episode_fields, unjudged
 
 log = logging.getLogger(__name__)
 
@@ -117,7 +117,7 @@ async def _run_once(backend: Backend, task: EpisodeTask,
         else:
             await _picture(backend, task, navigate, bool(values["success"]), draw)
     return EpisodeRecord(house=spec.house_id, episode=spec.episode_id, policy=task.policy, target=spec.target,
-                         **values), lost, reset.error is None
+                         **values, **episode_fields(spec)), lost, reset.error is None
 
 
 async def _picture(backend: Backend, task: EpisodeTask, navigate: NavigateResult, success: bool,

@@ -47,21 +47,28 @@ def _failed(cls: type, task: EpisodeTask, error: str) -> Any:
     navigate = NavigateResult(episode_id=task.episode_id, policy=task.policy, stop_reason="error",
                               error=ErrorInfo(code=ErrorCode.INTERNAL, message=error))
     return cls(house=spec.house_id, episode=spec.episode_id, policy=task.policy, target=spec.target,
-               **measure_episode(EpisodeOutcome(navigate, unjudged(task), 0.0)))
+               **measure_episode(EpisodeOutcome(navigate, unjudged(task), 0.0)), **episode_fields(spec))
+
+
+def episode_fields(spec: EpisodeSpec) -> dict:
+    """What a record copies from its episode besides the names: the stratum (issue 32)."""
+    return {"stratum": spec.stratum, "wrong_branches": spec.wrong_branches}
 
 
 def _record_class() -> type:
     """`EpisodeRecord`: the episode's names, then one field per registered measure
-    (`lgr_navigator.measures.MEASURES`, in their order), then the sequence fields. A measure
+    (`lgr_navigator.measures.MEASURES`, in their order), then the episode's stratum, then the
+    sequence fields. A measure
     defined in the evaluation package registers when its module is imported: import it above,
     before this runs."""
     measured = [(m.name, m.kind) if m.required else (m.name, m.kind, field(default=None)) for m in MEASURES.values()]
+    strata = [("stratum", str | None, field(default=None)), ("wrong_branches", int | None, field(default=None))]
     sequence = [("query_index", int | None, field(default=None)), ("sequence", int | None, field(default=None)),
                 ("memory", bool | None, field(default=None)), ("robot", str | None, field(default=None)),
                 ("moved", int | None, field(default=None)), ("memory_tries", int | None, field(default=None)),
                 ("site_map_cells", int | None, field(default=None))]
     record = make_dataclass("EpisodeRecord", [("house", str), ("episode", str), ("policy", str), ("target", str),
-                                              *measured, *sequence],
+                                              *measured, *strata, *sequence],
                             frozen=True, namespace={"to_json": _to_json, "failed": classmethod(_failed)})
     record.__module__, record.__doc__ = __name__, RECORD_DOC  # pickled by name (worker processes, Ray)
     return record
@@ -69,7 +76,9 @@ def _record_class() -> type:
 
 RECORD_DOC = """One line of results.json: the episode (house, episode, policy, target), every registered
 measure (DESIGN §7: success, SPL, ...; why it stopped; `found_by`: `memory` or `lgr`, which search
-found the target), and, set by `--sequence` runs (sequences.py, None otherwise), `query_index`
+found the target), the episode's `stratum` (`start_room`, `no_decision` or `decision`) and
+`wrong_branches` (`lgr_simulator.strata`; None in records written before them), and, set by
+`--sequence` runs (sequences.py, None otherwise), `query_index`
 (1-based position of the query in its sequence), `sequence`, `memory`, `robot`, `moved`
 (objects moved since the previous query of the sequence), `memory_tries` (remembered places the
 map-based search tried; 0: MRID had no confident answer) and `site_map_cells` (known cells of the

@@ -7,7 +7,7 @@ or the navigator's policy.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 from pydantic import Field, model_serializer, model_validator
 
@@ -89,6 +89,12 @@ class MoveResult(Result):
     waypoints_reached: int = 0
 
 
+StratumName = Literal["start_room", "no_decision", "decision"]
+STRATA: tuple[str, ...] = get_args(StratumName)
+"""Issue 32's episode strata, in order (`lgr_simulator.strata` classifies): the target in the
+start room; no room with a wrong branch on the shortest way; at least one."""
+
+
 def _leave_out_unset(data: dict, added: tuple[str, ...], unset: object) -> dict:
     """Fields added to a message after its first version are left out of its JSON while they hold
     their default, so a reader of the first shape (which refuses unknown fields) still reads
@@ -112,7 +118,7 @@ class EpisodeSpec(Model):
     target_type: str
     """ProcTHOR object type ("Toilet"), what the simulator judges."""
     shortest_path_m: Annotated[float, Field(ge=0)]
-    stratum: Literal["start_room", "no_decision", "decision"] | None = None
+    stratum: StratumName | None = None
     """Where room-level knowledge can matter on the way (`lgr_simulator.strata`): the target in
     the start room, no room with a wrong branch on the shortest path, or at least one."""
     wrong_branches: Annotated[int, Field(ge=0)] | None = None
