@@ -119,7 +119,8 @@ class EvaluationRanker:
 
     def __init__(self, stack: InProcessStack, real) -> None:
         self.stack, self.real = stack, real
-        self._room_ranker = None  # built on the first room-oracle request
+        self._room_ranker = None  # built on the first room-in-view request
+        self._ceiling_houses: dict[str, tuple] = {}  # house digest -> (labeller, room types, floors)
         self._room_lock = asyncio.Lock()
 
     @property
@@ -150,8 +151,10 @@ class EvaluationRanker:
             return await self.real.rank(request)
         task, views = self.stack.task, self.stack.views
         assert task is not None and views is not None
-        if ranker == "room-oracle":
+        if ranker == "room-in-view":
             return await self._room_oracle_rank(request)
+        if ranker == "room-ceiling":
+            return self.room_ceiling_response(request, task, (views.pose.x, views.pose.z))
         if ranker == "shuffled":
             order = bounds.shuffled_order(request, task.seed, task.episode_id, views.viewpoint)
         elif ranker == "frontier":
@@ -171,8 +174,8 @@ class EvaluationRanker:
         if self._room_ranker is None:
             config = RankerConfig.from_settings(RankerSettings())
             if config.backend != "embedding":
-                raise ValueError(f"room-oracle wraps the embedding backend, not {config.backend!r}")
-            backend = bounds.room_oracle_backend(EmbeddingBackend).from_config(config)
+                raise ValueError(f"room-in-view wraps the embedding backend, not {config.backend!r}")
+            backend = bounds.room_in_view_backend(EmbeddingBackend).from_config(config)
             self._room_ranker = Ranker(backend, cache=None, prompt_style=config.prompt_style)
         stack = self.stack
         assert stack.views is not None
@@ -187,6 +190,37 @@ class EvaluationRanker:
         async with self._room_lock:
             self._room_ranker.backend.given = given
             return await self._room_ranker.rank(request)
+
+    def room_ceiling_response(self, request: RankRequest, task: EpisodeTask, xz: tuple[float, float]) -> RankResponse:
+        """The room-knowledge ceiling (bounds/room_ceiling.py): the frontiers of the mapper's map
+        labelled with the true rooms they open onto, valued with the tuning houses' room prior."""
+        from lgr_simulator import planar
+
+        from lgr_eval.bounds import room_ceiling as ceiling
+
+        truth = self.stack.simulator.ground_truth
+        house = truth.house
+        cached = self._ceiling_houses.get(house.digest)
+        if cached is None:
+            label = ceiling.room_labeller([(r.id, r.polygon) for r in house.rooms], planar.points_in_polygon)
+            cached = (label, {r.id: r.room_type for r in house.rooms},
+                      ceiling.room_floors(truth.reachable(), truth.frame, label))
+            self._ceiling_houses = {house.digest: cached}  # one house at a time
+        label, room_types, floors = cached
+        core = self.stack.core
+        frontiers: list[ceiling.FrontierRooms] = []
+        searched: set[str] = set()
+        if core is not None and core.occupancy.frame is not None:
+            frame, states = core.occupancy.frame, core.occupancy.states()
+            for f in core.frontiers:
+                frontiers.append(ceiling.FrontierRooms(f"{bounds.FRONTIER_PREFIX}{f.id}", frame.to_world(*f.representative),
+                                                       len(f.cells), ceiling.leads_into(f.cells, states, frame, label)))
+            searched = ceiling.searched(floors, states, frame)
+        holding = {i.room_id for i in truth.instances_of(task.spec.target_type)}
+        values = ceiling.room_values(ceiling.tuning_prior(), task.spec.target_type, room_types, searched, holding)
+        rooms_of = ceiling.candidate_rooms(request, xz, frontiers, self.stack.mapper_config.sector_deg)
+        response = bounds.respond(request, ceiling.ceiling_order(request, rooms_of, values), "room-ceiling")
+        return response.model_copy(update={"rooms": {**response.rooms, **ceiling.view_labels(rooms_of, room_types)}})
 
     def oracle_order(self, request: RankRequest, task: EpisodeTask, xz: tuple[float, float]) -> list[int]:
         targets, frontier_distance = self.oracle_truth(task)

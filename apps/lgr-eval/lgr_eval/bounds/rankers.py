@@ -12,8 +12,13 @@ ranker does (the ranker app the in-process mapper calls serves `inprocess.Evalua
 - `frontier`: no knowledge, no ground truth: the views by the frontier cells the mapper counts in
   their sector (`RankCandidate.frontier_cells`), most first; what the embedding ranker's
   exploration term would do without the model (the ablation of its knowledge).
-- `room-oracle`: the real embedding ranker, told the true room type each view looks into (the
-  room holding most of the view's depth hits) in place of its own classification.
+- `room-in-view` (called `room-oracle` before issue 32; the old name still works): the real
+  embedding ranker, told the true room type each view *shows* (the room holding most of the
+  view's depth hits) in place of its own classification. Not a ceiling of room knowledge: at a
+  start pose almost every view shows the room the robot stands in.
+- `room-ceiling` (issue 32, `room_ceiling.py`): each view labelled with the true rooms it *leads
+  into* (through the frontiers in its sector) and scored with P(target | room type) of the
+  tuning houses, searched rooms without the target at zero: the best room-level knowledge can do.
 
 They read the simulator's ground truth, so they live here and nowhere a service can import them
 (`tests/eval/test_eval_protocol.py` checks that no service package names `lgr_eval`).
@@ -30,8 +35,16 @@ import numpy as np
 
 from lgr_common.messages.ranking import RankRequest, RankResponse, ParseInfo, reciprocal_rank
 
-RANKERS = ("service", "oracle", "shuffled", "room-oracle", "frontier")
+RANKERS = ("service", "oracle", "shuffled", "room-in-view", "room-ceiling", "frontier")
 """`service`: the real ranker (lgr_ranker, the configured backend)."""
+RANKER_ALIASES = {"room-oracle": "room-in-view"}
+"""Old names that still work (a variant is named by the new one: `lgr-fused@room-oracle` runs,
+and is reported, as `lgr-fused@room-in-view`)."""
+
+
+def ranker_name(name: str) -> str:
+    """The ranker a name (or an old alias) means."""
+    return RANKER_ALIASES.get(name, name)
 
 VIEW_PREFIX, FRONTIER_PREFIX = "v", "f"
 
@@ -113,7 +126,7 @@ def shuffled_order(request: RankRequest, seed: int, episode_id: str, viewpoint: 
     return [int(i) for i in rng.permutation(len(request.candidates))]
 
 
-# -- room-oracle ---------------------------------------------------------------------------------
+# -- room-in-view (formerly room-oracle) ---------------------------------------------------------
 ROOM_CATEGORY = {"Bathroom": "bathroom", "Bedroom": "bedroom", "Kitchen": "kitchen", "LivingRoom": "living room"}
 """ProcTHOR room types -> the paper's room categories (evaluation only)."""
 
@@ -142,7 +155,7 @@ def view_room(hits_xz: np.ndarray, camera_xz: tuple[float, float], rooms: list[t
     return best[0] if best[1] > 0 else None
 
 
-def room_oracle_backend(base: type):
+def room_in_view_backend(base: type):
     """The real embedding backend (class `base`) with its step 1 (which room a view shows) taken
     from `given` ({candidate id: room category}) where one is given; step 2 (how the target
     relates to that room, and to what the view shows) is the backend's own. Evaluation only: it
@@ -151,7 +164,7 @@ def room_oracle_backend(base: type):
     class RoomOracleBackend(base):
         def __init__(self, *args, **kwargs) -> None:
             super().__init__(*args, **kwargs)
-            self.name = f"room-oracle+{self.name}"
+            self.name = f"room-in-view+{self.name}"
             self.given: dict[str, str] = {}
             self._pending = None
 
@@ -180,3 +193,7 @@ def room_oracle_backend(base: type):
             return super().unknown_room_affinity(target_room, categories)
 
     return RoomOracleBackend
+
+
+room_oracle_backend = room_in_view_backend
+"""The old name (before issue 32)."""

@@ -3,6 +3,7 @@ perception noise, written `POLICY[@RANKER][+NOISE]`:
 
     lgr-fused                  the navigator's lgr-fused on the real ranker, the configured noise
     lgr-fused@oracle           ... on the ground-truth ranking (lgr_eval.bounds.rankers)
+    lgr-fused@room-ceiling     ... on the room-knowledge ceiling (lgr_eval.bounds.room_ceiling)
     lgr@shuffled+perfect       lgr on a random ranking, with perfect perception
     random+perfect             Random Frontier with perfect perception
 
@@ -19,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from lgr_eval.bounds.rankers import RANKERS
+from lgr_eval.bounds.rankers import RANKER_ALIASES, RANKERS, ranker_name
 
 
 def noises() -> tuple[str, ...]:
@@ -63,8 +64,9 @@ def parse_variant(spec: str, known_policies: set[str] | None = None) -> Variant:
         raise ValueError(f"bad policy {spec!r}: write POLICY[@RANKER][+NOISE]")
     if known_policies is not None and policy not in known_policies:
         raise ValueError(f"unknown policy {policy!r} in {spec!r}; choose from {sorted(known_policies)}")
-    if at and ranker not in RANKERS:
+    if at and ranker not in RANKERS and ranker not in RANKER_ALIASES:
         raise ValueError(f"unknown ranker {ranker!r} in {spec!r}; choose from {list(RANKERS)}")
+    ranker = ranker_name(ranker)
     if plus and noise not in (known := noises()):
         if not known:
             raise ValueError(f"{spec!r}: a perception noise preset runs in process, with lgr-perception, "

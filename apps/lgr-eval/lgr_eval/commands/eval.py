@@ -41,7 +41,7 @@ from lgr_common.settings import LgrSettings
 from lgr_cli.configuration import load_service_settings
 
 from lgr_eval.backends.recording import EvalRecording
-from lgr_eval.bounds.rankers import RANKERS
+from lgr_eval.bounds.rankers import RANKER_ALIASES, RANKERS, ranker_name
 from lgr_eval.bounds.variants import PROFILE_ENV, PROFILES, noises, parse_variant
 from lgr_eval.episodes.houses import houses_from
 from lgr_eval.episodes.journal import Journal
@@ -100,9 +100,10 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--houses-dir", type=Path, default=Path("data/houses"), help="where the set's real houses are")
     parser.add_argument("--generated-dir", type=Path, default=Path("results/houses"),
                         help="where the set's generated houses are written (once, from their seeds)")
-    parser.add_argument("--ranker", choices=RANKERS, default="service",
+    parser.add_argument("--ranker", choices=(*RANKERS, *RANKER_ALIASES), default="service",
                         help="the ranker behind every policy that names none (service: the real one; "
-                             "oracle, shuffled: evaluation bounds, in-process only)")
+                             "oracle, shuffled, frontier, room-in-view (old name room-oracle), room-ceiling: "
+                             "evaluation bounds, in-process only)")
     parser.add_argument("--perception", choices=noises(), default=None,
                         help="perception noise preset of every policy that names none (default: LGR_PERCEPTION_NOISE)")
     parser.add_argument("--profile", choices=sorted(PROFILES), default="default",
@@ -181,7 +182,7 @@ def _variants(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list
         except ValueError as exc:
             parser.error(str(exc))
         if "@" not in spec and args.ranker != "service":
-            variant = dataclasses.replace(variant, ranker=args.ranker)
+            variant = dataclasses.replace(variant, ranker=ranker_name(args.ranker))
         if "+" not in spec and args.perception is not None:
             variant = dataclasses.replace(variant, noise=args.perception)
         if args.mode == "services" and variant.in_process_only:
