@@ -163,3 +163,16 @@ async def test_the_service_process_heartbeats_answers_and_stops_cleanly(mesh):
         if process.returncode is None:
             process.kill()
             await process.wait()
+
+
+async def test_episodes_carry_their_stratum_when_asked(service):
+    """Issue 32: `EpisodesQuery(strata=True)` answers each episode with its stratum over the bus;
+    without it, the answer is the first shape (no stratum in the JSON)."""
+    ctx, client = service
+    plain = await ask(client, "episodes", "r1", EpisodesQuery(house=HOUSE, count=4, seed=0), EpisodesResult)
+    asked = await ask(client, "episodes", "r1", EpisodesQuery(house=HOUSE, count=4, seed=0, strata=True),
+                      EpisodesResult)
+    assert all(e.stratum is None and e.wrong_branches is None for e in plain.episodes)
+    assert all(e.stratum in ("start_room", "no_decision", "decision") and e.wrong_branches is not None
+               for e in asked.episodes)
+    assert [e.model_copy(update={"stratum": None, "wrong_branches": None}) for e in asked.episodes] == plain.episodes
