@@ -8,7 +8,6 @@ import json
 
 import pytest
 
-from lgr_common.messages import EpisodesQuery
 from lgr_simulator import SimulatorConfig
 from lgr_simulator.groundtruth import GroundTruth
 from lgr_simulator.house import parse_house, read_house_json

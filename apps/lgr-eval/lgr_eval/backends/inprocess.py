@@ -213,8 +213,9 @@ class EvaluationRanker:
         if core is not None and core.occupancy.frame is not None:
             frame, states = core.occupancy.frame, core.occupancy.states()
             for f in core.frontiers:
-                frontiers.append(ceiling.FrontierRooms(f"{bounds.FRONTIER_PREFIX}{f.id}", frame.to_world(*f.representative),
-                                                       len(f.cells), ceiling.leads_into(f.cells, states, frame, label)))
+                frontiers.append(ceiling.FrontierRooms(
+                    f"{bounds.FRONTIER_PREFIX}{f.id}", frame.to_world(*f.representative), len(f.cells),
+                    ceiling.leads_into(f.cells, states, frame, label)))
             searched = ceiling.searched(floors, states, frame)
         holding = {i.room_id for i in truth.instances_of(task.spec.target_type)}
         values = ceiling.room_values(ceiling.tuning_prior(), task.spec.target_type, room_types, searched, holding)
