@@ -20,7 +20,7 @@ $(STAMP): $(PYPROJECTS) Makefile
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q "torch==2.13.0"
 	$(PIP) install -q $(addprefix -e ,$(PACKAGES)) -r requirements-dev.txt
-	$(PIP) install -q -e "services/mapper[bench]" -e "services/navigator[bench]" -e "libs/lgr-cli[rerun,ray]"
+	$(PIP) install -q -e "services/mapper[bench]" -e "services/navigator[bench]" -e "libs/lgr-cli[rerun,ray]" -e "services/perception[train]"
 	CMAKE_ARGS="-DGGML_NATIVE=OFF -DGGML_AVX=ON -DGGML_AVX2=ON -DGGML_FMA=ON -DGGML_F16C=ON -DGGML_AVX512=OFF" $(PIP) install -q -e "services/ranker[llm]"
 	touch $(STAMP)
 

@@ -38,6 +38,7 @@ from lgr_common.vocabulary import label_of
 from PIL import Image
 
 from lgr_perception.config import PerceptionConfig
+from lgr_perception.learned.inputs import SCALE, downsample_rgb
 from lgr_perception.localisation import localise
 from lgr_perception.nanodet.decode import BINS, COCO_TYPES, NUM_CLASSES, STRIDES, Decoded, decode
 
@@ -123,6 +124,9 @@ class NanoDetDetector:
 
     name = "nanodet"
     weights_file = "nanodet.onnx"
+    downsample = 1
+    """The RGB is first averaged over blocks of this side (2: the 160x120 of the perception
+    datasets, what the fine-tuned weights were trained on); the network input stays 1.3x the camera's."""
 
     def __init__(self, config: PerceptionConfig) -> None:
         self.config = config
@@ -132,6 +136,8 @@ class NanoDetDetector:
         self.weights_id = hashlib.sha256(path.read_bytes()).hexdigest()[:8]
         self.min_score = learned.min_score
         self.scale = INPUT_SCALE
+        if self.downsample not in (1, SCALE):
+            raise ValueError(f"{self.name}: downsample must be 1 or {SCALE}")
         log.info("%s detector: weights %s (%s), %d onnxruntime thread(s)", self.name, path, self.weights_id,
                  learned.threads)
 
@@ -140,7 +146,8 @@ class NanoDetDetector:
         decoded = [self._decode_view(v) for v in views.views]
         per_view: list[list[Detection]] = []
         if decoded:
-            batch = network_input([rgb for rgb, _ in decoded], self.scale)
+            images = [downsample_rgb(rgb) if self.downsample == SCALE else rgb for rgb, _ in decoded]
+            batch = network_input(images, self.scale * self.downsample)
             heads = self.session.run(list(OUTPUTS), {INPUTS[0]: batch})
             size = batch.shape[2:]
             for k, (view, (rgb, depth)) in enumerate(zip(views.views, decoded)):
@@ -202,6 +209,7 @@ class NanoDetTunedDetector(NanoDetDetector):
 
     name = "nanodet-tuned"
     weights_file = "nanodet-tuned.onnx"
+    downsample = SCALE
 
 
 def pretrained(config: PerceptionConfig) -> NanoDetDetector:
