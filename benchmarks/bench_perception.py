@@ -12,6 +12,11 @@ turns: decode of the RGB and depth PNGs, one batched forward pass over the 8 vie
 threads it is given (`LGR_PERCEPTION_THREADS`, default 1), instances, localisation. Goal: <= 150 ms per message on 2 cores.
 With `LGR_PERCEPTION_WEIGHTS=FILE` (the service's setting) the `learned` line times those weights,
 and one more line the shipped ones in the same turns (a candidate against what ships).
+
+The `nanodet` detector (COCO-pretrained NanoDet-g on onnxruntime, RGB only, boxes placed with the
+depth) and, when shipped, `nanodet-tuned` are timed in the same turns: decode of the PNGs, one
+batched run of the 8 views at 416x320 on `LGR_PERCEPTION_THREADS` onnxruntime threads, the GFL
+decode and NMS, localisation. Same goal.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from lgr_common import imaging
 from lgr_common.messages import EpisodesQuery, HouseRef, ResetCommand, ViewsMessage
 from lgr_perception import LearnedConfig, PerceptionConfig, build_detector
 from lgr_perception.confusion import DETECTABLE_TYPES
+from lgr_perception.detector import available_detectors
 
 from benchmarks.common import emit, log, median_ms
 
@@ -124,6 +130,9 @@ def main() -> None:
     if weights:
         shipped = build_detector(PerceptionConfig(detector="learned", learned=LearnedConfig(threads=threads)))
         fns["shipped"] = shipped.detect
+    nanodets = {name: build_detector(PerceptionConfig(detector=name, learned=LearnedConfig(threads=threads)))
+                for name in ("nanodet", "nanodet-tuned") if name in available_detectors()}
+    fns.update({name: d.detect for name, d in nanodets.items()})
 
     # Interleaved, so that the load of the shared machine falls on all of them alike.
     times = interleaved_ms(fns, messages, repeat=5)
@@ -140,6 +149,11 @@ def main() -> None:
         found = sum(len(v.detections) for m in messages for v in shipped.detect(m).views)
         emit("perception_learned_shipped_8views", times["shipped"], "ms", "semantic detector (same run)", ours,
              detections_per_message=round(found / len(messages), 1), weights=shipped.weights_id)
+    for name, nanodet in nanodets.items():
+        found = sum(len(v.detections) for m in messages for v in nanodet.detect(m).views)
+        emit(f"perception_{name.replace('-', '_')}_8views", times[name], "ms", "semantic detector (same run)", ours,
+             detections_per_message=round(found / len(messages), 1), onnxruntime_threads=threads, goal_ms=150,
+             weights=nanodet.weights_id)
 
 
 if __name__ == "__main__":

@@ -179,3 +179,59 @@ def test_the_shipped_weights_detect_from_rgb_alone(views):
         assert 0 <= x0 <= x1 <= 320 and 0 <= y0 <= y1 <= 240 and d.pixel_area == (x1 - x0) * (y1 - y0)
         assert d.label in {LABELS[t] for t in COCO_TYPES.values()} and 0.05 <= d.score <= 1
     assert any(d.position is not None for d in detections)
+
+
+def _large_near_targets(views, min_area: int = 3000, max_range_m: float = 3.0):
+    """(view index, label, true box) of the targets a view shows large, near and whole (off the
+    image border); the test's truth, from the instance layer, which the detector never reads."""
+    from lgr_common import imaging
+    from lgr_perception.segmentation import segment
+
+    found = []
+    for k, view in enumerate(views.views):
+        ids = imaging.decode_instances(view.instances) if view.instances is not None else None
+        if ids is None:
+            continue
+        labels = {int(i): t for i, t in view.instance_labels.items()}
+        instances = segment(ids, labels, set(TARGET_TYPES), min_area)
+        depth = imaging.decode_depth(view.depth)
+        for i, t in enumerate(instances.types):
+            x0, y0, x1, y1 = instances.boxes[i]
+            if min(x0, y0) == 0 or x1 == ids.shape[1] or y1 == ids.shape[0]:
+                continue
+            near = depth[ids == instances.ids[i]]
+            if np.isfinite(near).any() and np.nanmedian(near) <= max_range_m:
+                found.append((k, LABELS[t], tuple(int(v) for v in instances.boxes[i])))
+    return found
+
+
+@pytest.mark.slow
+def test_the_tuned_weights_find_large_near_targets():
+    from lgr_perception.nanodet.decode import box_iou
+
+    if not shipped_weights("nanodet-tuned.onnx").is_file():
+        pytest.fail("nanodet-tuned.onnx is not shipped")
+    tuned = build_detector(PerceptionConfig(detector="nanodet-tuned"))
+    zero_shot = build_detector(PerceptionConfig(detector="nanodet"))
+    assert build_detector(PerceptionConfig(detector="pretrained")).name == "nanodet-tuned"
+    house = HOUSES / "procthor_4room_mq1.json"  # a tuning house
+    sim = Simulator(robot_id="nanodet-tuned-test")
+    found = {"tuned": 0, "zero-shot": 0}
+    targets_seen = 0
+    try:
+        sim.load_house(HouseRef(house_id=house.stem, path=str(house)))
+        for i, pose in enumerate(sim.ground_truth.sample_poses(8, seed=5)):
+            views = sim.views_at(pose.x, pose.z, episode_id="nanodet-tuned", viewpoint=i)
+            targets = _large_near_targets(views)
+            if not targets:
+                continue
+            targets_seen += len(targets)
+            for name, detector in (("tuned", tuned), ("zero-shot", zero_shot)):
+                detections = detector.detect(views)
+                for k, label, box in targets:
+                    boxes = [d.box for d in detections.views[k].detections if d.label == label]
+                    found[name] += bool(boxes) and max(box_iou(np.array(box, float), np.array(boxes, float))) >= 0.5
+    finally:
+        sim.close()
+    assert targets_seen >= 4, "too few large near targets in the sampled views"
+    assert found["tuned"] >= targets_seen / 2 and found["tuned"] > found["zero-shot"], (found, targets_seen)
