@@ -120,3 +120,8 @@ def test_a_short_fine_tune_writes_weights_the_tuned_detector_loads(tmp_path):
     again = tmp_path / "again.onnx"
     train([data], again, epochs=1, minutes=5, seed=0, batch_size=2)
     assert again.read_bytes() == out.read_bytes()  # seeded: the same weights
+    assert detector.scale == pytest.approx(1.3)
+    smaller = tmp_path / "smaller.onnx"
+    train([data], smaller, epochs=1, minutes=5, seed=0, batch_size=2, input_scale=1.6)
+    follows = NanoDetTunedDetector(PerceptionConfig(detector="nanodet-tuned", learned=LearnedConfig(weights=str(smaller))))
+    assert follows.scale == pytest.approx(0.8) and follows.downsample == 2  # the file's own input geometry

@@ -49,6 +49,11 @@ OUTPUTS = tuple(f"{head}_{s}" for s in STRIDES for head in ("cls", "reg"))
 INPUT_SCALE = 1.3
 """320x240 camera pixels -> 416x312 network pixels: objects at the scale NanoDet was trained at
 (416x416 letterboxed COCO images)."""
+CAMERA_SCALE_KEY = "lgr.camera_scale"
+CAMERA_DOWNSAMPLE_KEY = "lgr.camera_downsample"
+"""ONNX metadata a fine-tuned file carries: network pixels per camera pixel, and the block average
+applied first. They override the detector class's defaults, so weights tuned at another scale
+are run at theirs."""
 ALIGN = 32
 MEAN_BGR = np.array([103.53, 116.28, 123.675], dtype=np.float32)[:, None, None]
 STD_BGR = np.array([57.375, 57.12, 58.395], dtype=np.float32)[:, None, None]
@@ -136,6 +141,12 @@ class NanoDetDetector:
         self.weights_id = hashlib.sha256(path.read_bytes()).hexdigest()[:8]
         self.min_score = learned.min_score
         self.scale = INPUT_SCALE
+        metadata = self.session.get_modelmeta().custom_metadata_map
+        try:
+            self.scale = float(metadata.get(CAMERA_SCALE_KEY, self.scale))
+            self.downsample = int(metadata.get(CAMERA_DOWNSAMPLE_KEY, self.downsample))
+        except ValueError as exc:
+            raise ValueError(f"{self.name}: {path} has unreadable input metadata ({exc})") from exc
         if self.downsample not in (1, SCALE):
             raise ValueError(f"{self.name}: downsample must be 1 or {SCALE}")
         log.info("%s detector: weights %s (%s), %d onnxruntime thread(s)", self.name, path, self.weights_id,

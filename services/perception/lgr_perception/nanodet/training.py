@@ -34,9 +34,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from lgr_perception.learned.inputs import CLASSES
+from lgr_perception.learned.inputs import CLASSES, SCALE
 from lgr_perception.nanodet.decode import BINS, COCO_TYPES, STRIDES, grid_sizes
-from lgr_perception.nanodet.detector import network_input, shipped_weights
+from lgr_perception.nanodet.detector import CAMERA_DOWNSAMPLE_KEY, CAMERA_SCALE_KEY, network_input, shipped_weights
 from lgr_perception.nanodet.model import NanoDetG, load_onnx_weights, write_onnx
 
 log = logging.getLogger(__name__)
@@ -195,7 +195,8 @@ def gfl_loss(heads: list[tuple[torch.Tensor, torch.Tensor]], targets: list[tuple
     return total, stats
 
 
-def batch_of(samples: list[Sample], rng: np.random.Generator, augment: bool) -> tuple[torch.Tensor, list]:
+def batch_of(samples: list[Sample], rng: np.random.Generator, augment: bool,
+             scale: float = INPUT_SCALE) -> tuple[torch.Tensor, list]:
     images, targets = [], []
     for s in samples:
         rgb, boxes = s.rgb, s.boxes.copy()
@@ -208,13 +209,13 @@ def batch_of(samples: list[Sample], rng: np.random.Generator, augment: bool) -> 
             bias = rng.uniform(-12, 12, size=3)
             rgb = np.clip(rgb.astype(np.float32) * gain + bias, 0, 255).astype(np.uint8)
         images.append(np.ascontiguousarray(rgb))
-        targets.append((torch.from_numpy(boxes * INPUT_SCALE), torch.from_numpy(s.labels)))
-    return torch.from_numpy(network_input(images, INPUT_SCALE)), targets
+        targets.append((torch.from_numpy(boxes * scale), torch.from_numpy(s.labels)))
+    return torch.from_numpy(network_input(images, scale)), targets
 
 
 def train(data: list[Path], out: Path, *, epochs: int, minutes: float, seed: int, lr: float = 2e-4,
           batch_size: int = 8, validation: tuple[str, ...] = (), init: Path | None = None,
-          threads: int = 1) -> dict:
+          threads: int = 1, input_scale: float = INPUT_SCALE) -> dict:
     torch.set_num_threads(threads)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -253,7 +254,8 @@ def train(data: list[Path], out: Path, *, epochs: int, minutes: float, seed: int
             if time.monotonic() - start > minutes * 60:
                 stopped = "minutes"
                 break
-            images, targets = batch_of([train_set[i] for i in order[k * batch_size:(k + 1) * batch_size]], rng, True)
+            images, targets = batch_of([train_set[i] for i in order[k * batch_size:(k + 1) * batch_size]], rng, True,
+                                       input_scale)
             size = tuple(images.shape[2:])
             loss, stats = gfl_loss(model(images, logits=True), targets, size)
             optimiser.zero_grad(set_to_none=True)
@@ -271,7 +273,7 @@ def train(data: list[Path], out: Path, *, epochs: int, minutes: float, seed: int
                 torch.save(model.state_dict(), out.with_suffix(out.suffix + ".pt"))
         entry = {"epoch": epoch, "steps": step, "train_loss": float(np.mean(running)) if running else None}
         if held_out:
-            entry["validation_loss"] = validation_loss(model, held_out, batch_size)
+            entry["validation_loss"] = validation_loss(model, held_out, batch_size, input_scale)
         history.append(entry)
         log.info("epoch %d: %s", epoch, entry)
         if stopped == "minutes":
@@ -281,19 +283,20 @@ def train(data: list[Path], out: Path, *, epochs: int, minutes: float, seed: int
     record = {"data": [str(d) for d in data], "init": str(init), "seed": seed, "lr": lr, "batch_size": batch_size,
               "epochs": epochs, "minutes": minutes, "stopped_by": stopped, "steps": step,
               "seconds": round(time.monotonic() - start, 1), "training_views": len(train_set),
-              "validation": list(validation), "history": history, "input_scale": INPUT_SCALE,
+              "validation": list(validation), "history": history, "input_scale": input_scale,
               "frozen": ["stem", "stages.0", "stages.1"]}
-    write_onnx(model, init, out, {"tuned": json.dumps({k: record[k] for k in ("seed", "steps", "lr")})})
+    write_onnx(model, init, out, {"tuned": json.dumps({k: record[k] for k in ("seed", "steps", "lr")}),
+                                  CAMERA_DOWNSAMPLE_KEY: str(SCALE), CAMERA_SCALE_KEY: f"{input_scale / SCALE:g}"})
     out.with_suffix(out.suffix + ".json").write_text(json.dumps(record, indent=2) + "\n")
     return record
 
 
-def validation_loss(model: NanoDetG, samples: list[Sample], batch_size: int) -> float:
+def validation_loss(model: NanoDetG, samples: list[Sample], batch_size: int, scale: float = INPUT_SCALE) -> float:
     model.eval()
     losses = []
     with torch.no_grad():
         for k in range(0, len(samples), batch_size):
-            images, targets = batch_of(samples[k:k + batch_size], np.random.default_rng(0), False)
+            images, targets = batch_of(samples[k:k + batch_size], np.random.default_rng(0), False, scale)
             loss, _ = gfl_loss(model(images, logits=True), targets, tuple(images.shape[2:]))
             losses.append(float(loss))
     model.train()
@@ -312,10 +315,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--validation", nargs="*", default=[])
     parser.add_argument("--init", type=Path, default=None, help="an ONNX file of NanoDet (default: the shipped one)")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--input-scale", type=float, default=INPUT_SCALE,
+                        help="network pixels per dataset pixel (default 2.6: 160x120 -> 416x312); "
+                             "recorded in the ONNX file, which the detector follows")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     record = train(args.data, args.out, epochs=args.epochs, minutes=args.minutes, seed=args.seed, lr=args.lr,
-                   batch_size=args.batch_size, validation=tuple(args.validation), init=args.init, threads=args.threads)
+                   batch_size=args.batch_size, validation=tuple(args.validation), init=args.init, threads=args.threads,
+                   input_scale=args.input_scale)
     log.info("%s", json.dumps(record))
     return 0
 
