@@ -14,7 +14,7 @@ With `LGR_PERCEPTION_WEIGHTS=FILE` (the service's setting) the `learned` line ti
 and one more line the shipped ones in the same turns (a candidate against what ships).
 
 The `nanodet` detector (COCO-pretrained NanoDet-g on onnxruntime, RGB only, boxes placed with the
-depth) and, when shipped, `nanodet-tuned` are timed in the same turns: decode of the PNGs, one
+depth) and, when shipped, `nanodet-tuned` and `nanodet-fast` are timed in the same turns: decode of the PNGs, one
 batched run of the 8 views at 416x320 on `LGR_PERCEPTION_THREADS` onnxruntime threads, the GFL
 decode and NMS, localisation. Same goal.
 """
@@ -131,7 +131,7 @@ def main() -> None:
         shipped = build_detector(PerceptionConfig(detector="learned", learned=LearnedConfig(threads=threads)))
         fns["shipped"] = shipped.detect
     nanodets = {name: build_detector(PerceptionConfig(detector=name, learned=LearnedConfig(threads=threads)))
-                for name in ("nanodet", "nanodet-tuned") if name in available_detectors()}
+                for name in ("nanodet", "nanodet-tuned", "nanodet-fast") if name in available_detectors()}
     fns.update({name: d.detect for name, d in nanodets.items()})
 
     # Interleaved, so that the load of the shared machine falls on all of them alike.

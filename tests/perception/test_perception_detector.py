@@ -27,7 +27,7 @@ def test_semantic_is_the_default_detector():
 
 
 def test_an_unknown_detector_is_a_precise_error():
-    with pytest.raises(ValueError, match=r"unknown detector 'maskrcnn'; available: \['learned', 'nanodet', 'nanodet-tuned', 'pretrained', 'semantic'\]"):
+    with pytest.raises(ValueError, match=r"unknown detector 'maskrcnn'; available: \['learned', 'nanodet', 'nanodet-fast', 'nanodet-tuned', 'pretrained', 'semantic'\]"):
         build_detector(PerceptionConfig(detector="maskrcnn"))
 
 

@@ -126,7 +126,7 @@ def test_the_input_is_resized_normalised_and_padded():
 
 def test_the_plugins_are_registered():
     assert {"nanodet", "pretrained"} <= set(available_detectors())
-    assert build_detector(PerceptionConfig(detector="pretrained")).name in ("nanodet", "nanodet-tuned")
+    assert build_detector(PerceptionConfig(detector="pretrained")).name == "nanodet-fast"
 
 
 def test_weights_that_do_not_load_are_a_clear_error(tmp_path):
@@ -206,17 +206,16 @@ def _large_near_targets(views, min_area: int = 3000, max_range_m: float = 3.0):
 
 
 @pytest.mark.slow
-def test_the_tuned_weights_find_large_near_targets():
+def test_the_tuned_weights_find_large_near_targets_the_zero_shot_ones_miss():
     from lgr_perception.nanodet.decode import box_iou
 
-    if not shipped_weights("nanodet-tuned.onnx").is_file():
-        pytest.fail("nanodet-tuned.onnx is not shipped")
-    tuned = build_detector(PerceptionConfig(detector="nanodet-tuned"))
-    zero_shot = build_detector(PerceptionConfig(detector="nanodet"))
-    assert build_detector(PerceptionConfig(detector="pretrained")).name == "nanodet-tuned"
+    for name in ("nanodet-tuned.onnx", "nanodet-fast.onnx"):
+        assert shipped_weights(name).is_file() and shipped_weights(name).stat().st_size <= 20 * 2**20, name
+    detectors = {name: build_detector(PerceptionConfig(detector=name))
+                 for name in ("nanodet-tuned", "nanodet-fast", "nanodet")}
     house = HOUSES / "procthor_4room_mq1.json"  # a tuning house
     sim = Simulator(robot_id="nanodet-tuned-test")
-    found = {"tuned": 0, "zero-shot": 0}
+    found = dict.fromkeys(detectors, 0)
     targets_seen = 0
     try:
         sim.load_house(HouseRef(house_id=house.stem, path=str(house)))
@@ -226,7 +225,7 @@ def test_the_tuned_weights_find_large_near_targets():
             if not targets:
                 continue
             targets_seen += len(targets)
-            for name, detector in (("tuned", tuned), ("zero-shot", zero_shot)):
+            for name, detector in detectors.items():
                 detections = detector.detect(views)
                 for k, label, box in targets:
                     boxes = [d.box for d in detections.views[k].detections if d.label == label]
@@ -234,4 +233,5 @@ def test_the_tuned_weights_find_large_near_targets():
     finally:
         sim.close()
     assert targets_seen >= 4, "too few large near targets in the sampled views"
-    assert found["tuned"] >= targets_seen / 2 and found["tuned"] > found["zero-shot"], (found, targets_seen)
+    for tuned in ("nanodet-tuned", "nanodet-fast"):
+        assert found[tuned] >= targets_seen / 2 and found[tuned] > found["nanodet"], (found, targets_seen)

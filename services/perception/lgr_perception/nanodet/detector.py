@@ -223,9 +223,19 @@ class NanoDetTunedDetector(NanoDetDetector):
     downsample = SCALE
 
 
+class NanoDetFastDetector(NanoDetTunedDetector):
+    """NanoDet fine-tuned further at a smaller input (256x192: its file records 0.8 network pixels
+    per camera pixel), 2.4x cheaper (`weights/MODEL_CARD-tuned.md`, run 3)."""
+
+    name = "nanodet-fast"
+    weights_file = "nanodet-fast.onnx"
+
+
 def pretrained(config: PerceptionConfig) -> NanoDetDetector:
-    """The best pretrained detector shipped (the `pretrained` entry point): the fine-tuned NanoDet
-    when its weights are shipped, else the zero-shot one."""
-    if shipped_weights(NanoDetTunedDetector.weights_file).is_file():
-        return NanoDetTunedDetector(config)
+    """The best pretrained detector shipped (the `pretrained` entry point): `nanodet-fast` (the one
+    within the 150 ms budget, lgr-fused's SPL within 10 % of `semantic`'s; README), else
+    `nanodet-tuned`, else the zero-shot `nanodet`."""
+    for kind in (NanoDetFastDetector, NanoDetTunedDetector):
+        if shipped_weights(kind.weights_file).is_file():
+            return kind(config)
     return NanoDetDetector(config)
