@@ -19,8 +19,8 @@ export TRANSFORMERS_OFFLINE := 1
 venv: $(STAMP)
 
 # Two steps: every package, editable (what `make demo` needs: about a minute on a fresh machine),
-# then what the tests and benchmarks add (the `llm` backend's model, Ray, Rerun, the benchmarks'
-# peers, pytest). Nothing is compiled. torch is pinned: the CPU build of 2.13.0 lies on this
+# then what the tests and benchmarks add (the `llm` backend's model, NanoDet's training, Ray,
+# Rerun, the benchmarks' peers, pytest). Nothing is compiled. torch is pinned: the CPU build of 2.13.0 lies on this
 # machine's disk; any other version pulls a multi-GB CUDA build.
 $(CORE): $(PYPROJECTS) Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -29,7 +29,7 @@ $(CORE): $(PYPROJECTS) Makefile
 
 $(STAMP): $(CORE) requirements-dev.txt
 	$(PIP_INSTALL) -r requirements-dev.txt -e "services/ranker[llm]" -e "services/mapper[bench]" \
-	  -e "services/navigator[bench]" -e "libs/lgr-cli[rerun]" -e "apps/lgr-eval[ray]"
+	  -e "services/navigator[bench]" -e "services/perception[train]" -e "libs/lgr-cli[rerun]" -e "apps/lgr-eval[ray]"
 	touch $@
 
 # $(call apt_install,PACKAGE,WHY): as root, with apt, Debian's PACKAGE (WHY says what is missing);
