@@ -10,9 +10,9 @@ import json
 import numpy as np
 import pytest
 import torch
-from lgr_cli.evaluation import perception_dataset
 from lgr_common import imaging
 from lgr_common.messages import HouseRef
+from lgr_eval.studies import perception_dataset
 from lgr_perception import LearnedConfig, PerceptionConfig
 from lgr_perception.learned.inputs import CLASS_INDEX
 from lgr_perception.nanodet.detector import OUTPUTS, NanoDetTunedDetector, load_session, network_input, shipped_weights
