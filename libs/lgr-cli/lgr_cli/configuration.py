@@ -1,4 +1,4 @@
-"""The settings classes of the five services, loaded together by a command that runs them
+"""The settings classes of the five services (and of the ROS 2 bridge), loaded together by a command that runs them
 (`lgr up`, `lgr eval --mode inprocess`), so a wrong setting of any of them stops the command
 before it starts work."""
 
@@ -16,6 +16,7 @@ SETTINGS_CLASSES: dict[str, str] = {
     "mapper": "lgr_mapper.settings:MapperSettings",
     "ranker": "lgr_ranker.settings:RankerSettings",
     "navigator": "lgr_navigator.settings:NavigatorSettings",
+    "ros2-bridge": "lgr_ros2_bridge.settings:Ros2BridgeSettings",  # `lgr up --ros2`: in the simulator's place
 }
 
 

@@ -22,14 +22,13 @@ import asyncio
 import os
 import signal
 import sys
-from importlib import import_module
 from urllib.parse import urlsplit
 
 from lgr_common import security
 from lgr_common.keys import SERVICES
 from lgr_common.settings import DEFAULT_RANKER_URL, LgrSettings
 
-from lgr_cli.configuration import load_service_settings
+from lgr_cli.configuration import load_service_settings, settings_class
 from lgr_cli.supervisor import ProcessSpec, Supervisor
 
 
@@ -45,7 +44,6 @@ def commands(ranker_url: str) -> dict[str, list[str]]:
 
 
 ROS2_BRIDGE = "ros2-bridge"
-ROS2_SETTINGS = "lgr_ros2_bridge.settings:Ros2BridgeSettings"
 
 
 def specs(services: list[str], ranker_workers: int, rerun: str | None = None, ros2: bool = False) -> list[ProcessSpec]:
@@ -99,9 +97,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _load_ros2_settings(parser: argparse.ArgumentParser) -> None:
-    module, _, name = ROS2_SETTINGS.partition(":")
     try:
-        settings_class = getattr(import_module(module), name)
+        bridge = settings_class(ROS2_BRIDGE)
     except ImportError:
         parser.error("--ros2 needs the lgr-ros2-bridge package (pip install -e services/ros2-bridge)")
-    settings_class.load()
+    bridge.load()
