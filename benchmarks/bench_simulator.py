@@ -85,9 +85,9 @@ def capture_rates(rounds: int = ROUNDS) -> dict[str, tuple[float, ...]]:
             out = subprocess.run([sys.executable, __file__, "--variant", name], capture_output=True, text=True,
                                  check=True, cwd=Path(__file__).resolve().parent.parent)
             measured = json.loads(out.stdout.strip().splitlines()[-1])
-            if name.startswith("egl") and measured.pop("renderer") != "egl":
+            renderer = measured.pop("renderer")
+            if name.startswith("egl") and renderer != "egl":
                 log("the EGL plugin did not load: the egl columns are the tiny renderer")
-            measured.pop("renderer", None)
             for key, values in measured.items():
                 samples[name][key].extend(values)
     return {name: tuple(8 / float(np.median(samples[name][k])) for k in ("capture", "render", "cpu"))

@@ -299,10 +299,6 @@ class GemmaModel:
         except (KeyError, ValueError, NotImplementedError) as exc:
             raise GgufError(f"{path}: not a Gemma 3 model this backend can run: {exc!r}") from None
 
-    @property
-    def n_vocab(self) -> int:
-        return self.config.vocab
-
     def tokenize(self, text: str, bos: bool = True) -> list[int]:
         return self.tokenizer.encode(text, bos=bos)
 
