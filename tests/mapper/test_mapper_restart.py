@@ -20,6 +20,7 @@ from lgr_common.settings import LgrSettings
 from mapper_fake_ranker import FakeRanker
 from mapper_scenes import detections_message, room, views_message
 
+from lgr_mapper import snapshot
 from lgr_mapper.config import MapperConfig
 from lgr_mapper.core import MapperCore, process_viewpoint
 from lgr_mapper.ranker_client import RankerClient
@@ -81,8 +82,11 @@ async def test_a_killed_mapper_resumes_from_redis_with_the_same_grid_and_scores(
             await asyncio.sleep(0.3)
             before = await _publish_viewpoint(test_bus, maps, 0, 3.0, 2.0)
             client = redis.Redis.from_url(redis_server)
-            for _ in range(100):  # the snapshot is written right after the map is published
-                if client.exists(SNAPSHOT_KEY):
+            # The snapshot of viewpoint 0 is written right after its map is published; one written
+            # earlier (on the target feedback, no viewpoint yet) is not the one to resume from.
+            for _ in range(200):
+                data = client.get(SNAPSHOT_KEY)
+                if data is not None and wire.decode(snapshot.CoreSnapshot, data).viewpoints >= 1:
                     break
                 await asyncio.sleep(0.05)
             first.send_signal(signal.SIGKILL)
