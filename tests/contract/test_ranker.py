@@ -1,10 +1,11 @@
-"""The ranker's REST contract (DESIGN §5): the OpenAPI document describes /v1/rank with the
+"""The ranker's REST contract (DESIGN §5): the OpenAPI document describes /v1/rank and /v2/rank with the
 shared lgr_common models and limits, and a schemathesis run against it, on a real HTTP server
 with the real embedding backend, never gets a 5xx or an answer that breaks the schema."""
 
 from __future__ import annotations
 
 import asyncio
+import math
 import zlib
 
 import httpx
@@ -14,7 +15,7 @@ import schemathesis
 from schemathesis.checks import not_a_server_error
 from schemathesis.specs.openapi.checks import response_schema_conformance
 
-from lgr_common.messages import MAX_CANDIDATES, RankResponse
+from lgr_common.messages import MAX_CANDIDATES, RankResponse, knowledge_distribution, rank_distribution
 from lgr_common.metrics import Counters
 from lgr_common.store import MemoryStore
 
@@ -42,8 +43,8 @@ def app(backend: EmbeddingBackend, **settings):
 async def test_openapi_document(backend) -> None:
     async with serving(app(backend)) as url, httpx.AsyncClient(base_url=url) as client:
         document = (await client.get("/openapi.json")).json()
-    operation = document["paths"]["/v1/rank"]["post"]
-    assert {"200", "401", "413", "422", "503"} <= set(operation["responses"])
+    for path in ("/v1/rank", "/v2/rank"):
+        assert {"200", "401", "413", "422", "503"} <= set(document["paths"][path]["post"]["responses"])
     schemas = document["components"]["schemas"]
     request = schemas["RankRequest"]
     assert request["required"] == ["target", "candidates"]
@@ -81,3 +82,14 @@ def fuzz(url: str) -> dict[int, int]:
 
         check()
     return statuses
+
+
+def test_rank_and_knowledge_distributions() -> None:
+    # Best first 2, 0, 1: reciprocal ranks 1/2, 1/3, 1 over their sum 11/6.
+    assert rank_distribution(3, [2, 0, 1]) == pytest.approx([3 / 11, 2 / 11, 6 / 11])
+    assert sum(rank_distribution(5, [4, 3, 2, 1, 0], k=60.0)) == pytest.approx(1.0)
+    p = knowledge_distribution([0.3, 0.2, 0.2], 0.1)
+    assert p == pytest.approx([math.e / (math.e + 2), 1 / (math.e + 2), 1 / (math.e + 2)])
+    assert knowledge_distribution([1000.0, 0.0], 0.01) == pytest.approx([1.0, 0.0])  # no overflow
+    with pytest.raises(ValueError, match="temperature"):
+        knowledge_distribution([0.1], 0.0)

@@ -168,6 +168,10 @@ def test_shuffled_is_a_seeded_permutation():
     assert one != bounds.shuffled_order(request, 0, "ep-lgr", 4) or one != bounds.shuffled_order(request, 1, "ep", 3)
     response = bounds.respond(request, one, "shuffled")
     assert response.ranking == [f"v{i}" for i in one] and response.scores[response.ranking[0]] == 1.0
+    # A ranking's knowledge by default: its reciprocal ranks, normalised; a bound without any: uniform.
+    assert response.knowledge[response.ranking[0]] == pytest.approx(1.0 / sum(1.0 / r for r in range(1, 9)))
+    flat = bounds.respond(request, bounds.frontier_order(request), "frontier", bounds.uniform(request))
+    assert set(flat.knowledge.values()) == {1.0 / 8}
 
 
 def test_no_service_package_can_import_the_evaluation():

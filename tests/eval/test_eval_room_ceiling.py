@@ -14,6 +14,7 @@ from lgr_common.messages import CellState
 from lgr_common.messages.ranking import RankCandidate, RankRequest
 from lgr_simulator import planar
 
+from lgr_eval.bounds import rankers as bounds
 from lgr_eval.bounds import room_ceiling as ceiling
 from lgr_eval.bounds.variants import Variant, parse_variant
 from lgr_eval.episodes.sets import SETS, TUNING_SETS
@@ -116,6 +117,13 @@ def test_the_ceiling_goes_for_the_room_type_that_holds_the_target(truth, label):
 
     assert order("Toilet", states()) == ["v1", "v0", "v2", "v3"]  # B first, then by frontier cells
     assert order("Bed", states()) == ["v3", "v0", "v1", "v2"]
+    # Its knowledge: the candidates' values, normalised (all of it on the bathroom's view here).
+    floors = ceiling.room_floors(truth.reachable(), truth.frame, label)
+    values = ceiling.room_values(prior, "Toilet", room_types, ceiling.searched(floors, states(), FRAME),
+                                 {i.room_id for i in truth.instances_of("Toilet")})
+    knowledge = bounds.proportional(ceiling.candidate_values(request, rooms_of, values))
+    assert knowledge == pytest.approx([0.0, 1.0, 0.0, 0.0])
+    assert bounds.proportional([0.0, 0.0]) == [0.5, 0.5]
 
 
 def test_a_searched_room_without_the_target_is_worth_nothing(truth, label):

@@ -32,6 +32,34 @@ async def test_a_request_is_answered_and_the_bearer_token_sent():
         await client.aclose()
     assert response.ranking == ["v1", "v0"]
     assert fake.requests == [REQUEST] and fake.auth_headers == ["Bearer s3cret"]
+    assert response.knowledge == pytest.approx({"v1": 2 / 3, "v0": 1 / 3})  # /v2/rank: with knowledge
+
+
+async def test_a_ranker_of_before_v2_is_asked_on_v1_from_then_on():
+    with FakeRanker(old=True) as fake:
+        client = RankerClient(fake.url, timeout_s=5.0)
+        first = await client.rank(REQUEST)
+        second = await client.rank(REQUEST)
+        await client.aclose()
+    assert first.ranking == second.ranking == ["v1", "v0"] and first.knowledge is None
+    assert len(fake.auth_headers) == 3  # /v2 (404), /v1, then /v1 alone
+    assert client.url.endswith("/v1/rank")
+
+
+@pytest.mark.parametrize("old", [False, True])
+async def test_the_knowledge_source_fuses_magnitudes_or_the_old_rankers_normalised_ranks(old):
+    scene = room(6.0, 4.0, door=(2.5, 3.5))
+    with FakeRanker(old=old) as fake:
+        client = RankerClient(fake.url, timeout_s=2.0)
+        core = MapperCore(MapperConfig(score_source="knowledge"), "robot0", "e1", target="toilet")
+        views = views_message(scene, 3.0, 2.0)
+        fake.knowledge = {f"v{i}": p for i, p in enumerate([0.72, 0.04] + [0.04] * 6)}
+        state = await process_viewpoint(core, views, detections_message(views, {2: [("sink", (5.0, 0.8, 2.0))]}),
+                                        client.rank)
+        await client.aclose()
+    top = state.score_map.to_numpy().max()
+    # The new ranker's P(target | view) as it is; the old one's ranking as 1/r over sum(1/r).
+    assert top == pytest.approx(0.72 if not old else 1.0 / sum(1.0 / r for r in range(1, 9)), rel=1e-5)
 
 
 @pytest.mark.parametrize("mode, message", [("error", "answered 503"), ("garbage", "invalid body"),

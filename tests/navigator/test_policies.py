@@ -111,3 +111,28 @@ def test_lgr_fused_weight_forms_and_scale() -> None:
     # With every score 0 the floor makes it the nearest frontier.
     flat = [candidate(i, float(i), 0.0, float(i), 0.0) for i in (3, 1, 2)]
     assert make_policy("lgr-fused", inverse).choose(flat, context()).frontier.id == 1
+
+
+def test_lgr_fused_explores_and_weighs_knowledge_apart() -> None:
+    """U = w(d) · (floor + explore · min(1, cells / 200) + λ · score)."""
+    config = NavigatorConfig(fused_explore_weight=0.5, fused_knowledge_weight=2.0)
+    policy = make_policy("lgr-fused", config)
+
+    def sized(fid: int, distance: float, score: float, size: int) -> ReachableFrontier:
+        c = candidate(fid, distance, 0.0, distance, score)
+        return ReachableFrontier(frontier=c.frontier.model_copy(update={"size": size}), goal=c.goal,
+                                 goal_xz=c.goal_xz, distance_m=distance)
+
+    wide, known, beyond = sized(1, 3.0, 0.1, 400), sized(2, 3.0, 0.3, 20), sized(3, 3.0, 0.1, 800)
+    assert policy.utility(wide) == pytest.approx(math.exp(-0.5) * (0.05 + 0.5 * 1.0 + 2.0 * 0.1))
+    assert policy.utility(beyond) == policy.utility(wide)  # the exploration term saturates at 200 cells
+    assert policy.utility(known) == pytest.approx(math.exp(-0.5) * (0.05 + 0.5 * 0.1 + 2.0 * 0.3))
+    assert policy.choose([wide, known], context()) is wide
+    # More knowledge weight: the frontier the ranker believes in wins over the wider one.
+    believer = make_policy("lgr-fused", NavigatorConfig(fused_explore_weight=0.5, fused_knowledge_weight=5.0))
+    assert believer.choose([wide, known], context()) is known
+    # No knowledge weight (with the same exploration): the score is ignored.
+    blind = make_policy("lgr-fused", NavigatorConfig(fused_explore_weight=0.5, fused_knowledge_weight=0.0))
+    assert blind.utility(known) == pytest.approx(math.exp(-0.5) * (0.05 + 0.05))
+    # The default is the paper's rule, S = w(d) · (score + floor).
+    assert make_policy("lgr-fused", CONFIG).utility(known) == pytest.approx(math.exp(-0.5) * 0.35)

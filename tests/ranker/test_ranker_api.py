@@ -11,6 +11,7 @@ import sys
 
 import httpx
 import pytest
+from pydantic import Field, model_validator
 
 from lgr_common.messages import RankResponse
 from lgr_common.metrics import Counters
@@ -41,6 +42,42 @@ async def test_rank_answers_the_contract(embedding_backend) -> None:
     assert response.ranking == ["v1", "v0"] and response.request_id == "abc" and not response.cached
     assert response.rooms == {"v0": "bedroom", "v1": "bathroom"} and response.latency_ms > 0
     assert again.json()["cached"] is True and again.json()["request_id"] == "abd"
+
+
+class V1Response(RankResponse):
+    """A client of before `/v2/rank`: the response as it was, strict about unknown fields."""
+
+    knowledge: None = Field(default=None, exclude=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_knowledge(cls, data: dict) -> dict:
+        if "knowledge" in data:
+            raise ValueError("unknown field 'knowledge'")
+        return data
+
+
+async def test_v2_adds_the_knowledge_v1_answers_as_before(embedding_backend) -> None:
+    body = {**BODY, "candidates": [{"id": "v0", "objects": ["bed"], "frontier_cells": 200},
+                                   {"id": "v1", "objects": ["sink", "towel"], "frontier_cells": 0},
+                                   {"id": "v2", "objects": ["sink", "towel"], "frontier_cells": 200}]}
+    async with serving(app_for(embedding_backend)) as url, httpx.AsyncClient(base_url=url) as client:
+        v2 = await client.post("/v2/rank", json=body)
+        v1 = await client.post("/v1/rank", json=body)
+        cached = await client.post("/v2/rank", json=body)
+    assert v2.status_code == v1.status_code == 200
+    assert cached.json()["cached"] and cached.json()["knowledge"] == v2.json()["knowledge"]
+    new = RankResponse.model_validate(v2.json())
+    assert set(new.knowledge) == {"v0", "v1", "v2"} and sum(new.knowledge.values()) == pytest.approx(1.0, abs=1e-5)
+    # Knowledge only: the same objects are the same belief, whatever the frontier beyond them;
+    # the ranking still explores (v2 before v1).
+    assert new.knowledge["v1"] == new.knowledge["v2"] > new.knowledge["v0"]
+    assert new.ranking.index("v2") < new.ranking.index("v1")
+    assert "knowledge" not in v1.json()
+    old = V1Response.model_validate(v1.json())  # an old client still reads /v1
+    assert old.ranking == new.ranking and old.scores == new.scores and old.cached  # the second ask: cached
+    with pytest.raises(ValueError, match="knowledge"):
+        V1Response.model_validate(v2.json())
 
 
 @pytest.mark.parametrize(("body", "field"), [

@@ -132,6 +132,10 @@ async def test_the_target_in_view_ranks_first(embedding_backend) -> None:
     response = await ranker_for(embedding_backend).rank(RankRequest.model_validate(
         {"target": "laptop", "candidates": views}))
     assert response.ranking[0] == "b"
+    # The knowledge is softmax(knowledge score / T) over the candidates: the same order here.
+    assert sorted(response.knowledge, key=response.knowledge.get, reverse=True) == response.ranking
+    assert sum(response.knowledge.values()) == pytest.approx(1.0, abs=1e-5)
+    assert response.knowledge["b"] > 0.5  # a view that shows the target is far more likely
 
 
 async def test_same_answer_regardless_of_cache_and_of_what_was_encoded_before(embedding_backend) -> None:

@@ -52,6 +52,9 @@ async def test_the_papers_steps_with_a_real_model(llm: LlmBackend) -> None:
     assert set(response.rooms.values()) <= set(request().room_categories)
     assert response.backend == "llm:gemma-3-270m-q4_k_m" and response.parse.status == "ok"
     assert response.ranking[0] == "south"  # the view that shows the target
+    # Its knowledge: a distribution, most of it on the view that shows the target (log 1 = 0).
+    assert sum(response.knowledge.values()) == pytest.approx(1.0, abs=1e-5)
+    assert max(response.knowledge, key=response.knowledge.get) == "south"
     # 4 distinct views + the target's room, each one pass at least (more where names share a token)
     assert response.llm_calls >= 5
     again = await Ranker(llm).rank(request())

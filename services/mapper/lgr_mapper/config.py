@@ -16,6 +16,8 @@ Aggregation = Literal["max", "mean", "sum"]
 AGGREGATIONS: tuple[str, ...] = ("max", "mean", "sum")
 Fusion = Literal["sum", "mean"]
 FUSIONS: tuple[str, ...] = ("sum", "mean")
+ScoreSource = Literal["rank", "knowledge"]
+SCORE_SOURCES: tuple[str, ...] = ("rank", "knowledge")
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,11 @@ class MapperConfig:
     """A view is described to the ranker by the objects detected in it at most this far away
     (None: all of them, the paper's view-to-prompt)."""
     # -- score map (the paper's query-based occupancy map) ----------------------------------------
+    score_source: ScoreSource = "rank"
+    """What a view adds to its sector: `rank`, the reciprocal rank 1 / (k + r) of its place in
+    the ranking (the paper's RRF), or `knowledge`, the ranker's P(target | view)
+    (`RankResponse.knowledge`: magnitudes kept, no exploration term in it; a ranker that answers
+    none, an old `/v1` server, gives its ranking's normalised reciprocal ranks)."""
     rrf_k: float = 0.0
     """Reciprocal rank 1 / (k + r); 0 reproduces the paper."""
     sector_deg: float = ROBOT.camera_hfov_deg
@@ -108,6 +115,8 @@ class MapperConfig:
                              "and logodds_miss < 0")
         if self.score_fusion not in FUSIONS:
             raise ValueError(f"score_fusion must be one of {FUSIONS}, got {self.score_fusion!r}")
+        if self.score_source not in SCORE_SOURCES:
+            raise ValueError(f"score_source must be one of {SCORE_SOURCES}, got {self.score_source!r}")
         if self.score_aggregation not in AGGREGATIONS:
             raise ValueError(f"score_aggregation must be one of {AGGREGATIONS}, got {self.score_aggregation!r}")
         if not 0 < self.score_decay <= 1:

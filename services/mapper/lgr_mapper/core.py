@@ -36,6 +36,7 @@ from lgr_common.messages import (
     RobotPose,
     ViewpointRanking,
     ViewsMessage,
+    rank_distribution,
 )
 from lgr_common.robot import bumper_contact
 
@@ -240,13 +241,24 @@ class MapperCore:
         order = ranking_order(request, response) if response is not None else None
         if order is None:
             self.ranker_failures += 1
-        scores = reciprocal_scores(order, self.config.rrf_k) if order is not None else [0.0] * len(request.candidates)
+        scores = self.view_scores(request, response, order)
         if pending.kind == "views":
             self._fuse_views(pending, request, response, order, scores)
         elif order is not None:
             for frontier_id, score in zip(pending.frontier_ids, scores):
                 self.frontiers.add_list_score(frontier_id, score)
         self._state = None
+
+    def view_scores(self, request: RankRequest, response: RankResponse | None, order: list[int] | None) -> list[float]:
+        """What each candidate adds to the map (`MapperConfig.score_source`), in candidate order;
+        zeros for a failed ranking."""
+        if order is None or response is None:
+            return [0.0] * len(request.candidates)
+        if self.config.score_source == "rank":
+            return reciprocal_scores(order, self.config.rrf_k)
+        if response.knowledge is None:
+            return rank_distribution(len(order), order, self.config.rrf_k)
+        return [max(0.0, float(response.knowledge.get(c.id, 0.0))) for c in request.candidates]
 
     def _fuse_views(self, pending: _Pending, request: RankRequest, response: RankResponse | None,
                     order: list[int] | None, scores: list[float]) -> None:

@@ -68,6 +68,13 @@ class NavigatorConfig:
     fused_score_floor: Annotated[float, Ge(0)] = 0.05
     """Added to every frontier score before weighting, so a frontier the ranker never scored
     (score 0) is still ordered by distance instead of tying with every other."""
+    fused_knowledge_weight: Annotated[float, Ge(0)] = 1.0
+    """λ of lgr-fused's U = w(d) · (floor + explore · e + λ · score): the weight of the fused
+    score (the ranker's knowledge, or reciprocal ranks)."""
+    fused_explore_weight: Annotated[float, Ge(0)] = 0.0
+    """`explore` of the same: the weight of the frontier's own exploration term e = min(1,
+    cells / FULL_FRONTIER_CELLS), how much unknown space it borders (0: the ranker's exploration
+    term, folded into its ranking, is the only one)."""
     lgr_sector_deg: Annotated[float, Gt(0), Le(360)] = ROBOT.camera_hfov_deg
     """Width of a ranked view's sector in the `lgr` policy (the views' HFOV in the paper)."""
     hysteresis: Annotated[float, Ge(0)] = 0.25

@@ -10,8 +10,10 @@ viewpoint's ranking. Randomness comes from a generator the episode seeds from
 - `lgr`: the paper's policy, a random frontier inside the 45° sector of the top-ranked view of
   the last viewpoint. When that sector holds no reachable frontier, the sectors of the next-ranked
   views are tried in rank order, and then any reachable frontier (uniformly), the baseline.
-- `lgr-fused`: argmax over frontiers of S = w(d) * (score + floor), with w decreasing in the path
-  length d (`exp(-d/scale)` or `1/(1 + d/scale)`), the fused-score rule of DESIGN §1.
+- `lgr-fused`: argmax over frontiers of U = w(d) * (floor + explore * e + λ * score), with w
+  decreasing in the path length d (`exp(-d/scale)` or `1/(1 + d/scale)`), score the frontier's
+  fused score and e = min(1, cells / FULL_FRONTIER_CELLS) its own exploration term: the
+  fused-score rule of DESIGN §1 (explore 0, λ 1: S = w(d) * (score + floor)).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 
 from lgr_common.geometry import angle_diff_deg, heading_of
 from lgr_common.messages import ViewpointRanking
+from lgr_common.messages.ranking import FULL_FRONTIER_CELLS
 
 from lgr_navigator.config import NavigatorConfig
 from lgr_navigator.vocabulary import ReachableFrontier
@@ -119,8 +122,14 @@ def distance_weight(distance_m: float, config: NavigatorConfig) -> float:
     return 1.0 / (1.0 + distance_m / config.fused_scale_m)
 
 
+def exploration(frontier_cells: int) -> float:
+    """A frontier's own exploration term: min(1, cells / FULL_FRONTIER_CELLS)."""
+    return min(1.0, frontier_cells / FULL_FRONTIER_CELLS)
+
+
 class LgrFused:
-    """argmax over frontiers of w(d) * (fused score + floor); ties go to the nearer frontier."""
+    """argmax over frontiers of w(d) * (floor + explore * e + λ * fused score); ties go to the
+    nearer frontier."""
 
     name = "lgr-fused"
 
@@ -128,8 +137,10 @@ class LgrFused:
         self.config = config
 
     def utility(self, candidate: ReachableFrontier) -> float | None:
-        score = max(candidate.frontier.score, 0.0) + self.config.fused_score_floor
-        return distance_weight(candidate.distance_m, self.config) * score
+        config = self.config
+        value = (config.fused_score_floor + config.fused_explore_weight * exploration(candidate.frontier.size)
+                 + config.fused_knowledge_weight * max(candidate.frontier.score, 0.0))
+        return distance_weight(candidate.distance_m, config) * value
 
     def choose(self, candidates: Sequence[ReachableFrontier], context: PolicyContext) -> ReachableFrontier | None:
         return max(candidates, key=lambda c: (self.utility(c), -c.distance_m, -c.frontier.id), default=None)

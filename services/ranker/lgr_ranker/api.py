@@ -1,4 +1,4 @@
-"""The ranker's REST API (DESIGN §5): `POST /v1/rank`, `/healthz`, `/readyz`, `/metrics`.
+"""The ranker's REST API (DESIGN §5): `POST /v2/rank` (and `/v1/rank`, its response without `knowledge`), `/healthz`, `/readyz`, `/metrics`.
 
     app = create_app(RankerSettings(), counters=Counters())     # resources open in lifespan
 
@@ -36,7 +36,7 @@ from lgr_common.rest import BearerToken, add_healthz
 
 from lgr_ranker import __version__
 from lgr_ranker.core import Ranker
-from lgr_ranker.messages import EXAMPLE_RESPONSE, RankerRequest, RankerResponse
+from lgr_ranker.messages import EXAMPLE_RESPONSE, RankerRequest, RankerResponse, wire_json
 from lgr_ranker.queue import JobFailed, JobQueue, QueueUnavailable, new_job_id
 from lgr_ranker.settings import RankerSettings
 from lgr_ranker.worker import open_queue
@@ -82,7 +82,7 @@ class BodyLimit:
             await self.app(scope, receive, send)
             return
         started = time.perf_counter()
-        path = scope["path"] if scope["path"] in ("/v1/rank", "/healthz", "/readyz", "/metrics") else "other"
+        path = scope["path"] if scope["path"] in ("/v1/rank", "/v2/rank", "/healthz", "/readyz", "/metrics") else "other"
         status = {"code": 500}
 
         async def counted_send(message: Message) -> None:
@@ -188,16 +188,15 @@ def create_app(settings: RankerSettings | None = None, *, counters: Counters | N
         body = {"detail": exc.message, "error": ErrorInfo(code=exc.code, message=exc.message).model_dump(mode="json")}
         return JSONResponse(body, status_code=503, headers={"Retry-After": str(retry)})
 
-    @app.post("/v1/rank", response_model=RankerResponse,
-              summary="Rank candidates for a target (a permutation of the candidate ids, best first)",
-              description="`debug: true` adds the raw model text of each step (chat backends) and the prompt "
-                          "style; such a request is computed afresh, never answered from the cache.",
-              responses={200: {"content": {"application/json": {"example": EXAMPLE_RESPONSE}}},
-                         401: {"description": "Missing or wrong bearer token"},
-                         413: {"description": "Request body too large"},
-                         503: {"description": "No worker answered in time, or the language model is unavailable; "
-                                            "see Retry-After"}})
-    async def rank(body: RankerRequest, request: Request) -> Response:
+    responses = {200: {"content": {"application/json": {"example": EXAMPLE_RESPONSE}}},
+                 401: {"description": "Missing or wrong bearer token"},
+                 413: {"description": "Request body too large"},
+                 503: {"description": "No worker answered in time, or the language model is unavailable; "
+                                      "see Retry-After"}}
+    debug_note = ("`debug: true` adds the raw model text of each step (chat backends) and the prompt "
+                  "style; such a request is computed afresh, never answered from the cache.")
+
+    async def answer(body: RankerRequest, request: Request, version: int) -> Response:
         # The state and the token check are read here rather than through dependencies: a cache
         # hit is a fraction of a millisecond, and each dependency costs about as much again.
         started = time.perf_counter()
@@ -208,8 +207,20 @@ def create_app(settings: RankerSettings | None = None, *, counters: Counters | N
         response.latency_ms = round((time.perf_counter() - started) * 1000.0, 3)
         # Serialised here, once: the model is already valid, so FastAPI's response_model pass
         # (validate again, then encode) would only add latency to every cache hit.
-        wire = response.to_json() if isinstance(response, RankerResponse) else response.model_dump_json()
-        return Response(wire, media_type="application/json")
+        return Response(wire_json(response, version), media_type="application/json")
+
+    @app.post("/v2/rank", response_model=RankerResponse, responses=responses,
+              summary="Rank candidates for a target, with the backend's P(target | candidate) (`knowledge`)",
+              description=debug_note)
+    async def rank_v2(body: RankerRequest, request: Request) -> Response:
+        return await answer(body, request, 2)
+
+    @app.post("/v1/rank", response_model=RankerResponse, responses=responses,
+              summary="Rank candidates for a target (a permutation of the candidate ids, best first); "
+                      "the response of before `/v2/rank` (no `knowledge`)",
+              description=debug_note)
+    async def rank(body: RankerRequest, request: Request) -> Response:
+        return await answer(body, request, 1)
 
     add_healthz(app)
 

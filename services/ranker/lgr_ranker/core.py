@@ -7,7 +7,9 @@
 Used inline by the REST API (which `lgr eval --mode inprocess` serves in its own process, over
 an ASGI transport), and by every worker. It normalises the request (`lgr_ranker.query`), answers from the cache when it can,
 else asks the backend (which follows the paper's two steps and always returns a permutation),
-turns the ranking into reciprocal-rank scores 1/(k + r), caches and counts. A backend that
+turns the ranking into reciprocal-rank scores 1/(k + r) and passes on the backend's knowledge,
+P(target | candidate) (its ranking's normalised reciprocal ranks when it has none), caches and
+counts. A backend that
 fails raises `BackendError`; nothing is cached then.
 """
 
@@ -18,7 +20,8 @@ import time
 
 from lgr_common.errors import BackendError
 from lgr_common.logs import log_context
-from lgr_common.messages.ranking import ParseInfo, PromptStyle, RankRequest, RankResponse, reciprocal_rank
+from lgr_common.messages.ranking import (ParseInfo, PromptStyle, RankRequest, RankResponse, rank_distribution,
+                                         reciprocal_rank)
 from lgr_common.metrics import Counters
 from lgr_common.store import open_store
 
@@ -100,8 +103,10 @@ class Ranker:
         if hit is None:
             return None
         try:
+            knowledge = hit.get("knowledge")
             outcome = RankOutcome(order=tuple(hit["order"]), rooms=tuple(hit["rooms"]),
-                                  parse=ParseInfo.model_validate(hit["parse"]), llm_calls=int(hit["llm_calls"]))
+                                  parse=ParseInfo.model_validate(hit["parse"]), llm_calls=int(hit["llm_calls"]),
+                                  knowledge=None if knowledge is None else tuple(float(v) for v in knowledge))
         except (KeyError, TypeError, ValueError):
             self.counters.inc("cache_errors", op="decode")
             return None
@@ -109,7 +114,8 @@ class Ranker:
             return None
         self.counters.inc("cache_hits")
         # No model was asked this time: a cached answer reports zero calls.
-        outcome = RankOutcome(order=outcome.order, rooms=outcome.rooms, parse=outcome.parse, llm_calls=0)
+        outcome = RankOutcome(order=outcome.order, rooms=outcome.rooms, parse=outcome.parse, llm_calls=0,
+                              knowledge=outcome.knowledge)
         return self._respond(request, query, outcome, cached=True, started=started)
 
     async def rank(self, request: RankRequest) -> RankResponse:
@@ -133,7 +139,8 @@ class Ranker:
             if self.cache is not None:
                 await self.cache.put(self.key(query), {
                     "order": list(outcome.order), "rooms": list(outcome.rooms),
-                    "parse": outcome.parse.model_dump(), "llm_calls": outcome.llm_calls})
+                    "parse": outcome.parse.model_dump(), "llm_calls": outcome.llm_calls,
+                    "knowledge": None if outcome.knowledge is None else list(outcome.knowledge)})
             return self._respond(request, query, outcome, cached=False, started=started)
 
     def _respond(self, request: RankRequest, query: Query, outcome: RankOutcome, *, cached: bool,
@@ -149,12 +156,14 @@ class Ranker:
         ids = [c.id for c in query.candidates]
         ranking = [ids[i] for i in outcome.order]
         latency_s = time.perf_counter() - started
+        knowledge = outcome.knowledge or rank_distribution(len(ids), outcome.order, request.rrf_k)
         self.counters.inc("rank_requests", backend=self.backend.name, style=query.style, cached=str(cached).lower())
         self.counters.observe("rank_latency_seconds", latency_s, cached=str(cached).lower())
         return RankResponse(
             ranking=ranking,
             scores={cid: reciprocal_rank(r, request.rrf_k) for r, cid in enumerate(ranking, start=1)},
             rooms=dict(zip(ids, outcome.rooms)),
+            knowledge={cid: round(p, 6) for cid, p in zip(ids, knowledge)},
             backend=self.backend.name,
             parse=outcome.parse,
             cached=cached,

@@ -66,9 +66,19 @@ class RankResponse(contract.RankResponse):
 
     debug: DebugInfo | None = None
 
-    def to_json(self) -> str:
-        """The wire form: without a `debug` key unless the request asked for one."""
-        return self.model_dump_json(exclude={"debug"} if self.debug is None else None)
+    def to_json(self, version: int = 2) -> str:
+        """The wire form: without a `debug` key unless the request asked for one; version 1
+        (`/v1/rank`) without `knowledge`, as its clients expect."""
+        return wire_json(self, version)
+
+
+def wire_json(response: contract.RankResponse, version: int = 2) -> str:
+    """A response as `/v{version}/rank` answers it: `/v1` without `knowledge` (its clients reject
+    unknown fields), neither with a `debug` key unless the request asked for one."""
+    exclude = set() if version >= 2 else {"knowledge"}
+    if getattr(response, "debug", None) is None and "debug" in type(response).model_fields:
+        exclude.add("debug")
+    return response.model_dump_json(exclude=exclude or None)
 
 
 RankerRequest = RankRequest

@@ -89,7 +89,14 @@ class RankOutcome:
     llm_calls: int
     raw: tuple[StepText, ...] = ()
     """The model's raw answers, in the order asked (only when the query asked for debug)."""
+    knowledge: tuple[float, ...] | None = None
+    """P(target | candidate) in candidate order, summing to 1 (`RankResponse.knowledge`); None
+    for a backend that only orders candidates (the core then answers `rank_distribution`)."""
 
     def __post_init__(self) -> None:
         if sorted(self.order) != list(range(len(self.rooms))):
             raise ValueError(f"order {self.order} is not a permutation of {len(self.rooms)} candidates")
+        if self.knowledge is not None and (len(self.knowledge) != len(self.rooms)
+                                           or abs(sum(self.knowledge) - 1.0) > 1e-6
+                                           or min(self.knowledge) < 0):
+            raise ValueError(f"knowledge {self.knowledge} is not a distribution over {len(self.rooms)} candidates")

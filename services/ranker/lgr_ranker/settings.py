@@ -61,6 +61,13 @@ class RankerConfig:
     frontier_weight: Annotated[float, Ge(0), Le(10)] = 0.5
     """Embedding backend: weight of the exploration term, min(1, frontier cells / 200) of a
     candidate that carries `frontier_cells` (0: rank by knowledge alone)."""
+    knowledge_temperature: Annotated[float, Gt(0), Le(10)] = 0.05
+    """Embedding backend: P(target | candidate) = softmax(knowledge score / this) over the
+    candidates (`RankResponse.knowledge`); the knowledge score is the ranking's score without the
+    exploration term, on the cosine scale."""
+    llm_knowledge_temperature: Annotated[float, Gt(0), Le(100)] = 1.0
+    """`llm` backend: the same over its target-to-room log-probabilities (1: P(room | target)
+    itself)."""
     torch_threads: Annotated[int, Ge(1), Le(64)] = 1
     device: str = "cpu"
     timeout_s: Annotated[float, Gt(0)] = 60.0

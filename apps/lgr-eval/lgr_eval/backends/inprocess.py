@@ -157,11 +157,10 @@ class EvaluationRanker:
             return self.room_ceiling_response(request, task, (views.pose.x, views.pose.z))
         if ranker == "shuffled":
             order = bounds.shuffled_order(request, task.seed, task.episode_id, views.viewpoint)
-        elif ranker == "frontier":
-            order = bounds.frontier_order(request)
-        else:
-            order = self.oracle_order(request, task, (views.pose.x, views.pose.z))
-        return bounds.respond(request, order, ranker)
+            return bounds.respond(request, order, ranker, bounds.uniform(request))
+        if ranker == "frontier":
+            return bounds.respond(request, bounds.frontier_order(request), ranker, bounds.uniform(request))
+        return bounds.respond(request, self.oracle_order(request, task, (views.pose.x, views.pose.z)), ranker)
 
     async def _room_oracle_rank(self, request: RankRequest) -> RankResponse:
         """The real ranker, told each view's true room (bounds.room_oracle_backend)."""
@@ -220,7 +219,8 @@ class EvaluationRanker:
         holding = {i.room_id for i in truth.instances_of(task.spec.target_type)}
         values = ceiling.room_values(ceiling.tuning_prior(), task.spec.target_type, room_types, searched, holding)
         rooms_of = ceiling.candidate_rooms(request, xz, frontiers, self.stack.mapper_config.sector_deg)
-        response = bounds.respond(request, ceiling.ceiling_order(request, rooms_of, values), "room-ceiling")
+        response = bounds.respond(request, ceiling.ceiling_order(request, rooms_of, values), "room-ceiling",
+                                  bounds.proportional(ceiling.candidate_values(request, rooms_of, values)))
         return response.model_copy(update={"rooms": {**response.rooms, **ceiling.view_labels(rooms_of, room_types)}})
 
     def oracle_order(self, request: RankRequest, task: EpisodeTask, xz: tuple[float, float]) -> list[int]:

@@ -8,10 +8,11 @@ ranker does (the ranker app the in-process mapper calls serves `inprocess.Evalua
   last, ordered by how far their heading is from the bearing of the geodesically nearest
   instance. A frontier-list candidate (`f{id}`) is worth the geodesic distance from the
   frontier's representative cell to the target's success region.
-- `shuffled`: a seeded random permutation per request (no knowledge at all).
+- `shuffled`: a seeded random permutation per request (no knowledge at all; uniform `knowledge`).
 - `frontier`: no knowledge, no ground truth: the views by the frontier cells the mapper counts in
   their sector (`RankCandidate.frontier_cells`), most first; what the embedding ranker's
-  exploration term would do without the model (the ablation of its knowledge).
+  exploration term would do without the model (the ablation of its knowledge), and every
+  candidate the same `knowledge`.
 - `room-in-view` (called `room-oracle` before issue 32; the old name still works): the real
   embedding ranker, told the true room type each view *shows* (the room holding most of the
   view's depth hits) in place of its own classification. Not a ceiling of room knowledge: at a
@@ -33,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lgr_common.messages.ranking import RankRequest, RankResponse, ParseInfo, reciprocal_rank
+from lgr_common.messages.ranking import ParseInfo, RankRequest, RankResponse, rank_distribution, reciprocal_rank
 
 RANKERS = ("service", "oracle", "shuffled", "room-in-view", "room-ceiling", "frontier")
 """`service`: the real ranker (lgr_ranker, the configured backend)."""
@@ -49,12 +50,28 @@ def ranker_name(name: str) -> str:
 VIEW_PREFIX, FRONTIER_PREFIX = "v", "f"
 
 
-def respond(request: RankRequest, order: list[int], backend: str) -> RankResponse:
-    """A RankResponse for a permutation of the request's candidates (best first)."""
+def uniform(request: RankRequest) -> list[float]:
+    """The knowledge of a bound that has none: every candidate alike."""
+    return [1.0 / len(request.candidates)] * len(request.candidates)
+
+
+def proportional(values: list[float]) -> list[float]:
+    """Non-negative values as a distribution (uniform when they are all zero)."""
+    total = sum(values)
+    return [v / total for v in values] if total > 0 else [1.0 / len(values)] * len(values)
+
+
+def respond(request: RankRequest, order: list[int], backend: str,
+            knowledge: list[float] | None = None) -> RankResponse:
+    """A RankResponse for a permutation of the request's candidates (best first); `knowledge`
+    (candidate order) defaults to the ranking's `rank_distribution`."""
     ranking = [request.candidates[i].id for i in order]
+    if knowledge is None:
+        knowledge = rank_distribution(len(order), order, request.rrf_k)
     return RankResponse(
         ranking=ranking, scores={cid: reciprocal_rank(r, request.rrf_k) for r, cid in enumerate(ranking, start=1)},
-        rooms={c.id: "" for c in request.candidates}, backend=backend,
+        rooms={c.id: "" for c in request.candidates},
+        knowledge={c.id: p for c, p in zip(request.candidates, knowledge)}, backend=backend,
         parse=ParseInfo(status="ok", detail=f"{backend} bound"), cached=False, llm_calls=0, latency_ms=0.0,
         request_id=request.request_id)
 

@@ -14,8 +14,8 @@ of that type holds the target in the **tuning** houses:
   `TUNING_SETS` only, never a report house), except that a room already *searched* — at least
   `SEARCHED_FRACTION` of its navigable floor known in the mapper's map — that holds no instance
   of the target is worth 0 (negative evidence, perfectly read);
-- a candidate is worth the best value of the rooms it leads into (0 with none); candidates are
-  ranked by that value, then by the frontier cells in their sector (the `frontier` bound's
+- a candidate is worth the best value of the rooms it leads into (0 with none), its `knowledge`
+  those values normalised; candidates are ranked by that value, then by the frontier cells in their sector (the `frontier` bound's
   order, what the robot would explore anyway), then in candidate order.
 
 So it knows which room is behind each door and what such rooms hold on average, never where the
@@ -218,14 +218,17 @@ def candidate_rooms(request: RankRequest, viewpoint_xz: tuple[float, float], fro
     return out
 
 
+def candidate_values(request: RankRequest, rooms_of: dict[str, set[str]], values: dict[str, float]) -> list[float]:
+    """Each candidate's value (candidate order): the best of the rooms it leads into, 0 with none;
+    proportionally, the ceiling's `knowledge`."""
+    return [max((values.get(r, 0.0) for r in rooms_of.get(c.id, ())), default=0.0) for c in request.candidates]
+
+
 def ceiling_order(request: RankRequest, rooms_of: dict[str, set[str]], values: dict[str, float]) -> list[int]:
     """The ceiling's permutation: best room value first, then most frontier cells, then candidate order."""
-    def key(i: int) -> tuple[float, int, int]:
-        candidate = request.candidates[i]
-        value = max((values.get(r, 0.0) for r in rooms_of.get(candidate.id, ())), default=0.0)
-        return (-value, -(candidate.frontier_cells or 0), i)
-
-    return sorted(range(len(request.candidates)), key=key)
+    value = candidate_values(request, rooms_of, values)
+    return sorted(range(len(request.candidates)),
+                  key=lambda i: (-value[i], -(request.candidates[i].frontier_cells or 0), i))
 
 
 def view_labels(rooms_of: dict[str, set[str]], room_types: dict[str, str]) -> dict[str, str]:

@@ -12,8 +12,8 @@ Rankers other than `service` and noise presets are in-process only (they read gr
 build a second detector in the evaluating process).
 
 A *profile* is a named set of core settings applied to the whole run (`--profile`): `default`
-(the shipped settings) or `paper` (the paper's choices where they differ from ours; see
-`PROFILES`).
+(the shipped settings), `paper` (the paper's choices where they differ from ours) or
+`knowledge` (issue 32's knowledge path); see `PROFILES`.
 """
 
 from __future__ import annotations
@@ -86,6 +86,13 @@ PROFILES: dict[str, dict[str, dict[str, object]]] = {
         # leaves the form open: we take 1 / (1 + d / 6 m)).
         "navigator": {"max_segment_m": None, "hysteresis": 0.0, "lookout_spacing_m": None,
                       "fused_score_floor": 0.0, "fused_weight": "inverse"},
+    },
+    # Issue 32's knowledge path: the ranker's P(target | view) fused as it is (not its rank), and
+    # exploration as the navigator's own term, U = w(d) · (floor + 0.5 · e + 2 · P). Chosen on
+    # tuning-branching; not the default (it did not raise lgr-fused there: navigator README).
+    "knowledge": {
+        "mapper": {"score_source": "knowledge"},
+        "navigator": {"fused_explore_weight": 0.5, "fused_knowledge_weight": 2.0},
     },
 }
 """Overrides of `MapperConfig` / `NavigatorConfig` fields, by core. The paper's third difference

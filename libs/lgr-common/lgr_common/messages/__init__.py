@@ -46,6 +46,8 @@ from lgr_common.messages.ranking import (
     RankCandidate,
     RankRequest,
     RankResponse,
+    knowledge_distribution,
+    rank_distribution,
     reciprocal_rank,
 )
 from lgr_common.messages.sensing import Intrinsics, PoseMessage, RobotPose, View, ViewsMessage
@@ -58,6 +60,8 @@ __all__ = [
     "CellState", "Frontier", "FrontierFeedback", "GridInfo", "MapState", "ObjectInstance", "SnapshotQuery",
     "ViewpointRanking",
     "MAX_CANDIDATES", "PAPER_ROOM_CATEGORIES", "ParseInfo", "RankCandidate", "RankRequest", "RankResponse",
+    "knowledge_distribution",
+    "rank_distribution",
     "reciprocal_rank",
     "AbsenceReport", "FoundBy", "Qom", "QomQuery", "RecallQuery", "RecallResult", "RememberedObject", "RememberedView",
     "NavigateCommand", "NavigateResult",

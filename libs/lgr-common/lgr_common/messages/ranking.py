@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
 from pydantic import Field, StringConstraints, field_validator, model_validator
@@ -21,6 +22,9 @@ PAPER_ROOM_CATEGORIES: tuple[str, ...] = (
 """The paper's room list (`rlc` in its prompts)."""
 
 MAX_CANDIDATES = 32
+FULL_FRONTIER_CELLS = 200
+"""Frontier cells (0.05 m each: 10 m of frontier) at which an exploration term saturates: the
+embedding ranker's `min(1, frontier_cells / 200)` and the navigator's per-frontier one."""
 PromptStyle = Literal["paper", "compact"]
 ParseStatus = Literal["ok", "repaired", "fallback"]
 Word = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=64)]
@@ -77,12 +81,38 @@ class RankResponse(Model):
     """Reciprocal-rank score of each candidate."""
     rooms: dict[str, str]
     """The room category each candidate was classified into."""
+    knowledge: dict[str, float] | None = None
+    """`POST /v2/rank` only (None, and absent from the body, on `/v1/rank`, whose clients reject
+    unknown fields): the backend's belief that the target lies in each candidate's direction,
+    P(target | candidate), summing to 1 over the candidates. Knowledge only: the exploration term
+    (`frontier_cells`) that orders `ranking` is not in it. A backend that only orders candidates
+    (the chat backends) answers its ranking as `rank_distribution` (reciprocal ranks, normalised)."""
     backend: str
     parse: ParseInfo
     cached: bool = False
     llm_calls: Annotated[int, Field(ge=0)] = 0
     latency_ms: Annotated[float, Field(ge=0)] = 0.0
     request_id: str | None = None
+
+
+def rank_distribution(n: int, order: list[int] | tuple[int, ...], k: float = 0.0) -> list[float]:
+    """Reciprocal ranks 1/(k + r) of `n` candidates given best-first `order`, normalised to sum to
+    1 (in candidate order): the `knowledge` of a ranking that carries no magnitudes."""
+    scores = [0.0] * n
+    for rank, i in enumerate(order, start=1):
+        scores[i] = reciprocal_rank(rank, k)
+    total = sum(scores)
+    return [s / total for s in scores] if total > 0 else [1.0 / n] * n
+
+
+def knowledge_distribution(values: list[float] | tuple[float, ...], temperature: float) -> list[float]:
+    """softmax(values / temperature): a backend's knowledge scores as P(target | candidate)."""
+    if temperature <= 0:
+        raise ValueError(f"temperature must be > 0, got {temperature!r}")
+    top = max(values)
+    weights = [math.exp((v - top) / temperature) for v in values]
+    total = sum(weights)
+    return [w / total for w in weights]
 
 
 def reciprocal_rank(rank: int, k: float = 0.0) -> float:

@@ -12,7 +12,10 @@
    `room_weight · cos(target, room) + (1 - room_weight) · max_o cos(target, object)
    + frontier_weight · min(1, frontier_cells / 200)`:
    how well its room suits the target (the paper's step 2), plus whether anything it shows
-   resembles the target (a view that shows the target itself scores highest). Views of a
+   resembles the target (a view that shows the target itself scores highest). The first two
+   terms are the view's *knowledge* score; softmax(knowledge / `knowledge_temperature`) over the
+   candidates is the backend's P(target | view), answered beside the ranking
+   (`RankResponse.knowledge`), without the exploration term. Views of a
    `no_room` category (`wall`: the view is blocked) rank after all views into a room. Scores are
    rounded to 1e-6 and ties go to the earlier candidate, so float noise cannot reorder them.
    With `room_softness` > 0 (the default) `cos(target, room)` is the expectation over
@@ -55,7 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lgr_common.messages.ranking import ParseInfo
+from lgr_common.messages.ranking import FULL_FRONTIER_CELLS, ParseInfo, knowledge_distribution
 
 from lgr_ranker.backends.local import LocalModelBackend
 from lgr_ranker.query import Query, RankOutcome
@@ -128,23 +131,21 @@ def load_minilm(device: str = "cpu", threads: int = 1) -> Encode:
     return encode
 
 
-FULL_FRONTIER_CELLS = 200
-"""Frontier cells (0.05 m each: 10 m of frontier) at which the exploration term saturates."""
-
-
 class EmbeddingBackend(LocalModelBackend[Encode]):
     def __init__(self, load: Callable[[], Encode], texts: RoomTexts, *, model: str = "all-MiniLM-L6-v2",
                  room_weight: float = 0.5, room_temperature: float = 0.1, room_softness: float = 0.05,
-                 frontier_weight: float = 0.5, max_texts: int = 50_000) -> None:
+                 frontier_weight: float = 0.5, knowledge_temperature: float = 0.05,
+                 max_texts: int = 50_000) -> None:
         self.name = f"embedding:{model}"
         self.fingerprint = hashlib.sha256(
             f"{model}|{texts.digest}|{room_weight!r}|{room_temperature!r}|{room_softness!r}|{frontier_weight!r}"
-            .encode()).hexdigest()[:16]
+            f"|{knowledge_temperature!r}".encode()).hexdigest()[:16]
         self.texts = texts
         self.room_weight = room_weight
         self.room_temperature = room_temperature
         self.room_softness = room_softness
         self.frontier_weight = frontier_weight
+        self.knowledge_temperature = knowledge_temperature
         # One thread: torch work never runs on the event loop, and never two encodes at once.
         super().__init__(load, "ranker-embedding")
         self._vectors: OrderedDict[str, np.ndarray] = OrderedDict()
@@ -154,7 +155,8 @@ class EmbeddingBackend(LocalModelBackend[Encode]):
     def from_config(cls, config: RankerConfig) -> EmbeddingBackend:
         return cls(lambda: load_minilm(config.device, config.torch_threads), RoomTexts.load(config.rooms_file),
                    model=config.model, room_weight=config.room_weight, room_temperature=config.room_temperature,
-                   room_softness=config.room_softness, frontier_weight=config.frontier_weight)
+                   room_softness=config.room_softness, frontier_weight=config.frontier_weight,
+                   knowledge_temperature=config.knowledge_temperature)
 
     # The synchronous core (runs on the backend's thread).
 
@@ -219,23 +221,24 @@ class EmbeddingBackend(LocalModelBackend[Encode]):
         rooms = self.room_matrix(query.room_categories)
         target = self.vector(self.texts.target.format(target=query.target))
         target_room = rooms @ target
-        scores, labels, blocked = [], [], []
+        scores, knowledge, labels, blocked = [], [], [], []
         for candidate in query.candidates:
             room_scores = self.room_scores(candidate.objects, rooms)
             room = int(np.argmax(room_scores))
             seen = float(np.max(self.object_matrix(candidate.objects) @ target))
             affinity = self.room_affinity(room_scores, target_room, query.room_categories) if candidate.objects \
                 else self.unknown_room_affinity(target_room, query.room_categories)
-            score = self.room_weight * affinity + (1 - self.room_weight) * seen + self.exploration(
-                candidate.frontier_cells)
-            scores.append(round(score, 6))
+            known = self.room_weight * affinity + (1 - self.room_weight) * seen
+            knowledge.append(known)
+            scores.append(round(known + self.exploration(candidate.frontier_cells), 6))
             labels.append(query.room_categories[room])
             # A soft room term already weighs `no_room` out; only the hard one ranks it last.
             blocked.append(bool(candidate.objects) and labels[-1].lower() in self.texts.no_room
                            and self.room_softness <= 0)
         order = tuple(sorted(range(len(scores)), key=lambda i: (blocked[i], -scores[i], i)))
         return RankOutcome(order=order, rooms=tuple(labels), parse=ParseInfo(status="ok", detail="embedding scores"),
-                           llm_calls=model_calls(query))
+                           llm_calls=model_calls(query),
+                           knowledge=tuple(knowledge_distribution(knowledge, self.knowledge_temperature)))
 
 
 def model_calls(query: Query) -> int:

@@ -42,7 +42,7 @@ import numpy as np
 import torch
 
 from lgr_common.errors import BackendError
-from lgr_common.messages.ranking import ParseInfo
+from lgr_common.messages.ranking import ParseInfo, knowledge_distribution
 
 from lgr_ranker.backends.gemma import GemmaModel, GgufError, Prefix
 from lgr_ranker.backends.local import LocalModelBackend
@@ -147,13 +147,16 @@ def load_gemma(path: Path | None, threads: int) -> RoomScorer:
 
 class LlmBackend(LocalModelBackend[RoomScorer]):
     def __init__(self, load, texts: LlmTexts, prompts: Prompts, *, model: str = "gemma-3-270m-q4_k_m",
-                 room_temperature: float = 0.1, max_texts: int = 50_000) -> None:
+                 room_temperature: float = 0.1, knowledge_temperature: float = 1.0,
+                 max_texts: int = 50_000) -> None:
         self.name = f"llm:{model}"
-        material = f"{model}|{texts.digest}|{prompts.classify}|{prompts.nothing}|{room_temperature!r}"
+        material = (f"{model}|{texts.digest}|{prompts.classify}|{prompts.nothing}|{room_temperature!r}"
+                    f"|{knowledge_temperature!r}")
         self.fingerprint = hashlib.sha256(material.encode()).hexdigest()[:16]
         self.texts = texts
         self.prompts = prompts
         self.room_temperature = room_temperature
+        self.knowledge_temperature = knowledge_temperature
         super().__init__(load, "ranker-llm")
         self._cache: OrderedDict[tuple[str, tuple[str, ...]], np.ndarray] = OrderedDict()
         self._max_texts = max_texts
@@ -163,7 +166,7 @@ class LlmBackend(LocalModelBackend[RoomScorer]):
         texts = LlmTexts.load(config.llm_file)
         prompts = load_prompts(config.prompts_dir)["paper"]
         return cls(lambda: load_gemma(config.model_path, config.torch_threads), texts, prompts, model=config.model,
-                   room_temperature=config.room_temperature)
+                   room_temperature=config.room_temperature, knowledge_temperature=config.llm_knowledge_temperature)
 
     def logprobs(self, text: str, rooms: tuple[str, ...]) -> np.ndarray:
         """Cached per (text, rooms): the same question is never asked twice."""
@@ -201,12 +204,15 @@ class LlmBackend(LocalModelBackend[RoomScorer]):
         unknown = float(values.max() + t * np.log(np.mean(np.exp((values - values.max()) / t))))
         keys = []
         labels = []
+        known = []
         for index, candidate in enumerate(query.candidates):
             room = view_room[candidate.objects]
             labels.append(categories[room])
             blocked = bool(candidate.objects) and categories[room].lower() in self.texts.no_room
             affinity = float(target[room]) if candidate.objects else unknown
             keys.append((blocked, not query.mentions_target(index), -round(affinity, 6), index))
+            # A view that names the target is as sure as log-probabilities get (log 1 = 0).
+            known.append(0.0 if query.mentions_target(index) else affinity)
         order = tuple(k[-1] for k in sorted(keys))
         most_likely = categories[rooms_ok[int(np.argmax(values))]]
         raw: tuple[StepText, ...] = ()
@@ -216,4 +222,5 @@ class LlmBackend(LocalModelBackend[RoomScorer]):
                 StepText("rank", "\n".join(f"{r}. {labels[i]} from Step {i + 1}" for r, i in enumerate(order, 1))))
         return RankOutcome(order=order, rooms=tuple(labels),
                            parse=ParseInfo(status="ok", detail=f"model scores; most likely room: {most_likely}"),
-                           llm_calls=scorer.passes - before, raw=raw)
+                           llm_calls=scorer.passes - before, raw=raw,
+                           knowledge=tuple(knowledge_distribution(known, self.knowledge_temperature)))
