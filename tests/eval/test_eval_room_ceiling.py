@@ -143,6 +143,9 @@ def test_a_searched_room_without_the_target_is_worth_nothing(truth, label):
     biased = ceiling.RoomPrior({"Bedroom": {"Sofa": 0.5}}, {"Bedroom": 1}, {}, ("x",))
     assert ceiling.room_values(biased, "Sofa", room_types, searched, sofas)["room|1"] == 0.0
     assert ceiling.room_values(biased, "Sofa", room_types, set(), sofas)["room|1"] == 0.5
+    # room-searched: the same negative evidence, every other room alike (no knowledge of types).
+    flat = ceiling.room_values(ceiling.NO_PRIOR, "Sofa", room_types, searched, sofas)
+    assert flat == {"room|1": 0.0, "room|2": 1.0, "room|3": 1.0, "room|4": 1.0}
 
 
 def test_the_prior_is_counted_on_tuning_houses_only():
@@ -158,6 +161,7 @@ def test_the_prior_is_counted_on_tuning_houses_only():
 
 
 def test_room_ceiling_is_a_ranker_and_room_oracle_an_old_name_of_room_in_view():
+    assert parse_variant("lgr-fused@room-searched") == Variant("lgr-fused", "room-searched")
     assert parse_variant("lgr-fused@room-ceiling") == Variant("lgr-fused", "room-ceiling")
     assert parse_variant("lgr-fused@room-oracle") == Variant("lgr-fused", "room-in-view")
     assert parse_variant("lgr@room-oracle+perfect").name == "lgr@room-in-view+perfect"

@@ -153,8 +153,8 @@ class EvaluationRanker:
         assert task is not None and views is not None
         if ranker == "room-in-view":
             return await self._room_oracle_rank(request)
-        if ranker == "room-ceiling":
-            return self.room_ceiling_response(request, task, (views.pose.x, views.pose.z))
+        if ranker in ("room-ceiling", "room-searched"):
+            return self.room_ceiling_response(request, task, (views.pose.x, views.pose.z), prior=ranker == "room-ceiling")
         if ranker == "shuffled":
             order = bounds.shuffled_order(request, task.seed, task.episode_id, views.viewpoint)
             return bounds.respond(request, order, ranker, bounds.uniform(request))
@@ -190,9 +190,11 @@ class EvaluationRanker:
             self._room_ranker.backend.given = given
             return await self._room_ranker.rank(request)
 
-    def room_ceiling_response(self, request: RankRequest, task: EpisodeTask, xz: tuple[float, float]) -> RankResponse:
+    def room_ceiling_response(self, request: RankRequest, task: EpisodeTask, xz: tuple[float, float],
+                              prior: bool = True) -> RankResponse:
         """The room-knowledge ceiling (bounds/room_ceiling.py): the frontiers of the mapper's map
-        labelled with the true rooms they open onto, valued with the tuning houses' room prior."""
+        labelled with the true rooms they open onto, valued with the tuning houses' room prior;
+        `prior=False`: `room-searched`, every room worth 1 but the searched ones without the target."""
         from lgr_simulator import planar
 
         from lgr_eval.bounds import room_ceiling as ceiling
@@ -217,9 +219,11 @@ class EvaluationRanker:
                     ceiling.leads_into(f.cells, states, frame, label)))
             searched = ceiling.searched(floors, states, frame)
         holding = {i.room_id for i in truth.instances_of(task.spec.target_type)}
-        values = ceiling.room_values(ceiling.tuning_prior(), task.spec.target_type, room_types, searched, holding)
+        values = ceiling.room_values(ceiling.tuning_prior() if prior else ceiling.NO_PRIOR, task.spec.target_type,
+                                     room_types, searched, holding)
         rooms_of = ceiling.candidate_rooms(request, xz, frontiers, self.stack.mapper_config.sector_deg)
-        response = bounds.respond(request, ceiling.ceiling_order(request, rooms_of, values), "room-ceiling",
+        response = bounds.respond(request, ceiling.ceiling_order(request, rooms_of, values),
+                                  "room-ceiling" if prior else "room-searched",
                                   bounds.proportional(ceiling.candidate_values(request, rooms_of, values)))
         return response.model_copy(update={"rooms": {**response.rooms, **ceiling.view_labels(rooms_of, room_types)}})
 

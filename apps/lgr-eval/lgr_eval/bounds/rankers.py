@@ -20,6 +20,8 @@ ranker does (the ranker app the in-process mapper calls serves `inprocess.Evalua
 - `room-ceiling` (issue 32, `room_ceiling.py`): each view labelled with the true rooms it *leads
   into* (through the frontiers in its sector) and scored with P(target | room type) of the
   tuning houses, searched rooms without the target at zero: the best room-level knowledge can do.
+- `room-searched`: the same labels with every room type worth 1: only its negative evidence
+  (searched rooms without the target at zero), no knowledge of what rooms hold.
 
 They read the simulator's ground truth, so they live here and nowhere a service can import them
 (`tests/eval/test_eval_protocol.py` checks that no service package names `lgr_eval`).
@@ -36,7 +38,7 @@ import numpy as np
 
 from lgr_common.messages.ranking import ParseInfo, RankRequest, RankResponse, rank_distribution, reciprocal_rank
 
-RANKERS = ("service", "oracle", "shuffled", "room-in-view", "room-ceiling", "frontier")
+RANKERS = ("service", "oracle", "shuffled", "room-in-view", "room-ceiling", "room-searched", "frontier")
 """`service`: the real ranker (lgr_ranker, the configured backend)."""
 RANKER_ALIASES = {"room-oracle": "room-in-view"}
 """Old names that still work (a variant is named by the new one: `lgr-fused@room-oracle` runs,

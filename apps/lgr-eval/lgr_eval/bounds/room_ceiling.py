@@ -18,8 +18,10 @@ of that type holds the target in the **tuning** houses:
   those values normalised; candidates are ranked by that value, then by the frontier cells in their sector (the `frontier` bound's
   order, what the robot would explore anyway), then in candidate order.
 
-So it knows which room is behind each door and what such rooms hold on average, never where the
-target stands: it bounds room knowledge, as `oracle` bounds object knowledge. `room-in-view`
+`room-searched` is the same with every room type worth 1: the ceiling's negative evidence alone,
+no knowledge of what room types hold (what it gains over `frontier` is not knowledge but
+perfectly read coverage). So `room-ceiling` knows which room is behind each door and what such
+rooms hold on average, never where the target stands: it bounds room knowledge, as `oracle` bounds object knowledge. `room-in-view`
 (the old `room-oracle`) is another thing: the embedding ranker told which room each view *shows*,
 which at a start pose is mostly the room the robot stands in.
 """
@@ -96,6 +98,16 @@ def room_prior(houses: Iterable) -> RoomPrior:
             overall.update(types_in[room.id])
     return RoomPrior({t: {o: n / rooms[t] for o, n in c.items()} for t, c in holding.items()}, dict(rooms),
                      {o: n / total for o, n in overall.items()} if total else {}, tuple(ids))
+
+
+class _Uniform(RoomPrior):
+    def p(self, object_type: str, room_type: str) -> float:
+        return 1.0
+
+
+NO_PRIOR = _Uniform({}, {}, {}, ())
+"""Every room type equally likely to hold anything: the `room-searched` bound, which keeps the
+ceiling's perfect negative evidence (searched rooms without the target at 0) and nothing else."""
 
 
 @functools.lru_cache(maxsize=1)

@@ -102,12 +102,12 @@ def _parser() -> argparse.ArgumentParser:
                         help="where the set's generated houses are written (once, from their seeds)")
     parser.add_argument("--ranker", choices=(*RANKERS, *RANKER_ALIASES), default="service",
                         help="the ranker behind every policy that names none (service: the real one; "
-                             "oracle, shuffled, frontier, room-in-view (old name room-oracle), room-ceiling: "
+                             "oracle, shuffled, frontier, room-in-view (old name room-oracle), room-ceiling, room-searched: "
                              "evaluation bounds, in-process only)")
     parser.add_argument("--perception", choices=noises(), default=None,
                         help="perception noise preset of every policy that names none (default: LGR_PERCEPTION_NOISE)")
     parser.add_argument("--profile", choices=sorted(PROFILES), default="default",
-                        help="core settings of the run: default, or the paper's choices (navigator README)")
+                        help="core settings of the run: default, the paper's choices, or knowledge (issue 32; navigator README)")
     parser.add_argument("--episodes", type=int, default=10, help="episodes per house (default 10)")
     parser.add_argument("--targets", default=None, metavar="A,B,...",
                         help="draw targets from these object types only (types or labels, e.g. bed,toilet,sofa; "
