@@ -134,3 +134,22 @@ def test_workers_killed_at_random_moments_lose_no_episode(tasks, undisturbed) ->
     assert report.native_crashes >= 3 and report.tiny_renderer_houses == [HOUSE.stem]  # already tiny here
     assert report.episodes_given_up == 1 and report.workers_recycled >= 1
     assert {k: v for k, v in metrics(records).items() if k != key} == {k: v for k, v in undisturbed.items() if k != key}
+
+
+def test_a_hung_worker_is_killed_at_the_episode_timeout_and_its_episode_run_again(tasks, undisturbed) -> None:
+    """A worker stopped on an episode (SIGSTOP: a hang, as pybullet's tiny renderer once hung in
+    one `getCameraImage` for over 6 minutes) is killed once the episode outlives the timeout;
+    the episode then runs again on a new worker with an undisturbed run's metrics."""
+    few = tasks[:4]
+    hung, stopped = few[1], []
+
+    def dispatch(task, pid: int) -> None:
+        if task == hung and not stopped:
+            stopped.append(pid)
+            os.kill(pid, signal.SIGSTOP)
+
+    report = PoolReport()
+    records = list(run_parallel(few, 2, report=report, on_dispatch=dispatch, episode_timeout_s=45.0))
+    assert len(records) == len(few) and not any(r.error for r in records)
+    assert report.episodes_timed_out == 1 and report.worker_deaths == 1 and report.episodes_retried == 1
+    assert metrics(records) == {k: v for k, v in undisturbed.items() if k in metrics(records)}

@@ -77,6 +77,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error("--episodes and --jobs must be >= 1")
     if args.recycle_every < 0:
         parser.error("--recycle-every must be >= 0")
+    if not args.episode_timeout > 0:
+        parser.error("--episode-timeout must be > 0")
     args.target_types = _targets(parser, args)
     args.house, args.checked_houses = _houses(parser, args)
     if args.houses_from and args.mode == "services":
@@ -141,6 +143,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-distance", type=float, default=200.0, help="metres")
     parser.add_argument("--recycle-every", type=int, default=0, metavar="N",
                         help="inprocess, --jobs > 1: replace each worker process after N episodes (default 0: never)")
+    parser.add_argument("--episode-timeout", type=float, default=900.0, metavar="S",
+                        help="inprocess, --jobs > 1: a worker still on one episode after S seconds is killed and "
+                             "the episode run again, an error after 3 tries (default 900)")
     parser.add_argument("--resume", action="store_true",
                         help="keep the records of DIR/episodes.jsonl and run only the missing episodes")
     parser.add_argument("--rerun", metavar="SINK", default=None,
@@ -287,7 +292,8 @@ def plan(args: argparse.Namespace) -> Plan:
     return Plan(houses=tuple(args.house), episodes=args.episodes, policies=tuple(args.policy_list), seed=args.seed,
                 out=args.out, checked_houses=frozenset(args.checked_houses), jobs=args.jobs, pictures=args.pictures,
                 max_viewpoints=args.max_viewpoints, max_distance_m=args.max_distance,
-                recycle_every=args.recycle_every, ray=ray, targets=args.target_types,
+                recycle_every=args.recycle_every, episode_timeout_s=args.episode_timeout, ray=ray,
+                targets=args.target_types,
                 min_geodesic_m=args.min_geodesic)
 
 

@@ -52,6 +52,9 @@ class Plan:
     max_distance_m: float = 200.0
     recycle_every: int = 0
     """Worker processes are replaced after this many episodes (0: never)."""
+    episode_timeout_s: float = 900.0
+    """`--jobs` > 1 in process: a worker still on one episode after this long is killed, and the
+    episode run again like one whose worker died (`executors/pool.py`)."""
     ray: RayOptions | None = None
     """Set: the episodes run as Ray tasks (`--executor ray`)."""
     targets: tuple[str, ...] | None = None

@@ -6,7 +6,9 @@ a worker was running when it died. A worker that dies (a native crash, the OOM k
 `kill -9`) is replaced and only its episode is run again; the episodes of the other workers and
 those queued go on undisturbed. An episode is given up only when it has killed
 `max_deaths_per_episode` workers: that one episode is recorded as an error with the crash's
-description (the signal and the frame `faulthandler` names), never the ones behind it. Restarts
+description (the signal and the frame `faulthandler` names), never the ones behind it. A worker
+still on one episode after `episode_timeout_s` (a hang: pybullet's tiny renderer once spent
+over 6 minutes in one `getCameraImage`, and again on each retry of that episode) is killed and counted as such a death. Restarts
 have no budget of their own; the run stops early only when workers keep dying while no episode
 completes (a broken installation: every worker dies however often it is restarted).
 
@@ -24,10 +26,12 @@ from __future__ import annotations
 import asyncio
 import faulthandler
 import logging
+import math
 import multiprocessing
 import re
 import signal
 import tempfile
+import time
 from collections import Counter, deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -56,6 +60,7 @@ class PoolReport:
     native_crashes: int = 0
     episodes_retried: int = 0
     episodes_given_up: int = 0
+    episodes_timed_out: int = 0
     workers_recycled: int = 0
     tiny_renderer_houses: list[str] = field(default_factory=list)
 
@@ -74,7 +79,8 @@ class Pool:
 
     async def run(self, plan: Plan, tasks: list[EpisodeTask], progress: Progress) -> dict:
         report = PoolReport()
-        for record in run_parallel(tasks, plan.jobs, recycle_every=plan.recycle_every, report=report):
+        for record in run_parallel(tasks, plan.jobs, recycle_every=plan.recycle_every, report=report,
+                                   episode_timeout_s=plan.episode_timeout_s):
             progress.update(record)
         return {"workers": report.to_json()}
 
@@ -122,10 +128,22 @@ class _Worker:
         self.task: int | None = None
         """Index of the episode it runs; None when idle."""
         self.done = 0
+        self.started = 0.0
+        """When it was sent its episode (time.monotonic)."""
+        self.timed_out = False
 
     def send(self, index: int, task: EpisodeTask, renderer: str | None) -> None:
-        self.task = index
+        self.task, self.started = index, time.monotonic()
         self.conn.send((task, renderer))
+
+    def kill_if_late(self, timeout_s: float, now: float) -> bool:
+        """Kill it when its episode has run longer than `timeout_s`; True when it did."""
+        if self.task is None or now - self.started < timeout_s or not self.process.is_alive():
+            return False
+        self.timed_out = True
+        self.process.kill()
+        self.process.join()
+        return True
 
     def stop(self) -> None:
         """Ask an idle worker to finish, then make sure it has."""
@@ -144,6 +162,8 @@ class _Worker:
         self.process.join()
         code = self.process.exitcode
         how = f"killed by {signal.Signals(-code).name}" if code is not None and code < 0 else f"exited with code {code}"
+        if self.timed_out:
+            how = f"ran past the episode timeout and was {how}"
         frame = _crash_frame(self.crash_path)
         return f"worker {self.robot_id} (pid {self.process.pid}) {how}" + (f" in {frame}" if frame else "")
 
@@ -167,11 +187,12 @@ def _crash_frame(path: Path) -> str | None:
 # -- the parent ---------------------------------------------------------------------------------
 def run_parallel(tasks: list[EpisodeTask], jobs: int, robot_prefix: str = "eval", *,
                  max_deaths_per_episode: int = MAX_DEATHS_PER_EPISODE, tiny_after_crashes: int = TINY_AFTER_CRASHES,
-                 recycle_every: int = 0, report: PoolReport | None = None,
+                 recycle_every: int = 0, report: PoolReport | None = None, episode_timeout_s: float = math.inf,
                  on_dispatch: Callable[[EpisodeTask, int], None] | None = None) -> Iterator[EpisodeRecord]:
     """Run tasks on `jobs` spawned worker processes, yielding records as they finish (in
     completion order); every task yields exactly one record. `on_dispatch(task, pid)` is called
-    when a task is handed to a worker (for progress or fault-injection tests)."""
+    when a task is handed to a worker (for progress or fault-injection tests); a worker on one
+    task for longer than `episode_timeout_s` is killed (a death of that task's)."""
     report = report if report is not None else PoolReport()
     context = multiprocessing.get_context("spawn")
     queue = deque(range(len(tasks)))
@@ -199,7 +220,14 @@ def run_parallel(tasks: list[EpisodeTask], jobs: int, robot_prefix: str = "eval"
                         if on_dispatch is not None:
                             on_dispatch(task, worker.process.pid)
                 busy = [w for w in workers if w.task is not None]
-                ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy]))
+                deadline = min((w.started for w in busy), default=math.inf) + episode_timeout_s
+                timeout = None if math.isinf(deadline) else max(0.0, deadline - time.monotonic())
+                ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy], timeout))
+                now = time.monotonic()
+                for worker in busy:
+                    if worker.conn not in ready and worker.kill_if_late(episode_timeout_s, now):
+                        report.episodes_timed_out += 1
+                        ready.add(worker.process.sentinel)
                 for i, worker in enumerate(workers):
                     if worker.task is None or not (worker.conn in ready or worker.process.sentinel in ready):
                         continue
