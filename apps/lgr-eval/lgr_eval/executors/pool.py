@@ -6,10 +6,10 @@ a worker was running when it died. A worker that dies (a native crash, the OOM k
 `kill -9`) is replaced and only its episode is run again; the episodes of the other workers and
 those queued go on undisturbed. An episode is given up only when it has killed
 `max_deaths_per_episode` workers: that one episode is recorded as an error with the crash's
-description (the signal and the frame `faulthandler` names), never the ones behind it. A worker
-still on one episode after `episode_timeout_s` (a hang: pybullet's tiny renderer once spent
-over 6 minutes in one `getCameraImage`, and again on each retry of that episode) is killed and counted as such a death. Restarts
-have no budget of their own; the run stops early only when workers keep dying while no episode
+description (the signal and the frame `faulthandler` names), never the ones behind it. A
+worker still on one episode after `episode_timeout_s` is killed and counted as such a death (a
+hang: pybullet's tiny renderer once spent over 6 minutes in one `getCameraImage`, and again on
+each retry of that episode, on report-branching). Restarts have no budget of their own; the run stops early only when workers keep dying while no episode
 completes (a broken installation: every worker dies however often it is restarted).
 
 Each worker writes `faulthandler`'s traceback (every thread) to a file of its own; the parent
