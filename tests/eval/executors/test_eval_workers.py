@@ -153,3 +153,33 @@ def test_a_hung_worker_is_killed_at_the_episode_timeout_and_its_episode_run_agai
     assert len(records) == len(few) and not any(r.error for r in records)
     assert report.episodes_timed_out == 1 and report.worker_deaths == 1 and report.episodes_retried == 1
     assert metrics(records) == {k: v for k, v in undisturbed.items() if k in metrics(records)}
+
+
+def test_a_worker_ends_when_the_process_that_spawned_it_is_killed() -> None:
+    """A killed `lgr eval` leaves no worker running its episode for nobody (`_exit_with_parent`)."""
+    import subprocess
+    import sys
+    import time
+
+    child = ("import os, time\nfrom lgr_eval.executors.pool import _exit_with_parent\n"
+             "_exit_with_parent(os.getppid(), 0.1)\nprint('ready', flush=True)\ntime.sleep(120)\n")
+    parent = subprocess.Popen([sys.executable, "-c", "import subprocess, sys, time\n"
+                               f"p = subprocess.Popen([sys.executable, '-c', {child!r}], stdout=subprocess.PIPE, text=True)\n"
+                               "p.stdout.readline()\nprint(p.pid, flush=True)\ntime.sleep(120)\n"],
+                              stdout=subprocess.PIPE, text=True)
+    worker = int(parent.stdout.readline())
+
+    def running(pid: int) -> bool:
+        try:
+            with open(f"/proc/{pid}/stat") as stat:
+                return stat.read().rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has ended
+        except FileNotFoundError:
+            return False
+
+    assert running(worker)
+    parent.kill()
+    parent.wait()
+    deadline = time.monotonic() + 20
+    while running(worker) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not running(worker)

@@ -28,9 +28,11 @@ import faulthandler
 import logging
 import math
 import multiprocessing
+import os
 import re
 import signal
 import tempfile
+import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Iterator
@@ -89,8 +91,21 @@ class Pool:
 
 
 # -- the worker process -------------------------------------------------------------------------
-def _worker_main(conn: Connection, robot_id: str, crash_path: str) -> None:
+def _exit_with_parent(parent: int, every_s: float = 1.0) -> None:
+    """End this worker as soon as the process that spawned it is gone (a killed `lgr eval`): a
+    worker in the middle of an episode would otherwise run it to its end (or forever, on a
+    hang) with nobody to read the result."""
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def _worker_main(conn: Connection, robot_id: str, crash_path: str, parent: int) -> None:
     """Run the episodes the parent sends, `(task, renderer)` at a time, until it sends None."""
+    _exit_with_parent(parent)
     with open(crash_path, "w") as crash:
         faulthandler.enable(crash, all_threads=True)
         from lgr_common.logs import setup_logging
@@ -121,7 +136,8 @@ class _Worker:
     def __init__(self, context, robot_id: str, crash_path: Path) -> None:
         self.robot_id, self.crash_path = robot_id, crash_path
         self.conn, child = context.Pipe()
-        self.process = context.Process(target=_worker_main, args=(child, robot_id, str(crash_path)), daemon=True,
+        self.process = context.Process(target=_worker_main, args=(child, robot_id, str(crash_path), os.getpid()),
+                                       daemon=True,
                                        name=f"lgr-eval-{robot_id}")
         self.process.start()
         child.close()
