@@ -59,10 +59,12 @@ def near_episode(house: dict):
 
 
 def bridge_settings(port: int, **more) -> Ros2BridgeSettings:
+    """The mock robot answers as fast as the machine lets it: the bridge's waits are long here
+    (under load a goal was once accepted later than the default 10 s and the episode ended)."""
     return Ros2BridgeSettings.load(
         robot_id=ROBOT, ros2_connect=[f"tcp/127.0.0.1:{port}"], ros2_instances_topic="/camera/instances",
         ros2_instance_labels_topic="/camera/instance_labels", ros2_turn_speed_dps=720.0, ros2_settle_s=0.05,
-        ros2_rgb_format="png", **more)
+        ros2_rgb_format="png", **{"ros2_accept_timeout_s": 60.0, "ros2_frame_timeout_s": 30.0, **more})
 
 
 async def lgr_stack(network: Loopback, contexts: list[ServiceContext]):
