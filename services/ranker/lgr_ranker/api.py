@@ -1,4 +1,5 @@
-"""The ranker's REST API (DESIGN §5): `POST /v2/rank` (and `/v1/rank`, its response without `knowledge`), `/healthz`, `/readyz`, `/metrics`.
+"""The ranker's REST API (DESIGN §5): `POST /v2/rank`, `POST /v1/rank` (the same without the
+response's `knowledge`), `/healthz`, `/readyz`, `/metrics`.
 
     app = create_app(RankerSettings(), counters=Counters())     # resources open in lifespan
 

@@ -66,11 +66,6 @@ class RankResponse(contract.RankResponse):
 
     debug: DebugInfo | None = None
 
-    def to_json(self, version: int = 2) -> str:
-        """The wire form: without a `debug` key unless the request asked for one; version 1
-        (`/v1/rank`) without `knowledge`, as its clients expect."""
-        return wire_json(self, version)
-
 
 def wire_json(response: contract.RankResponse, version: int = 2) -> str:
     """A response as `/v{version}/rank` answers it: `/v1` without `knowledge` (its clients reject
