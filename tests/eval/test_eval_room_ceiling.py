@@ -144,7 +144,7 @@ def test_a_searched_room_without_the_target_is_worth_nothing(truth, label):
     assert ceiling.room_values(biased, "Sofa", room_types, searched, sofas)["room|1"] == 0.0
     assert ceiling.room_values(biased, "Sofa", room_types, set(), sofas)["room|1"] == 0.5
     # room-searched: the same negative evidence, every other room alike (no knowledge of types).
-    flat = ceiling.room_values(ceiling.NO_PRIOR, "Sofa", room_types, searched, sofas)
+    flat = ceiling.room_values(None, "Sofa", room_types, searched, sofas)
     assert flat == {"room|1": 0.0, "room|2": 1.0, "room|3": 1.0, "room|4": 1.0}
 
 

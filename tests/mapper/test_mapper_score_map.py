@@ -10,7 +10,8 @@ import pytest
 from lgr_common.geometry import GridFrame
 from lgr_common.messages import RankCandidate, RankRequest, RankResponse
 
-from lgr_mapper.score_map import ScoreMap, ranking_order, reciprocal_scores
+from lgr_common.messages import reciprocal_scores
+from lgr_mapper.score_map import ScoreMap, ranking_order
 
 FRAME = GridFrame(-6.0, -6.0, 0.1, 120, 120)
 HEADINGS = [45.0 * i for i in range(8)]

@@ -37,6 +37,7 @@ from lgr_common.messages import (
     ViewpointRanking,
     ViewsMessage,
     rank_distribution,
+    reciprocal_scores,
 )
 from lgr_common.robot import bumper_contact
 
@@ -46,7 +47,7 @@ from lgr_mapper.frontiers import extract_frontiers
 from lgr_mapper.grid import regrid
 from lgr_mapper.objects import ObjectMemory
 from lgr_mapper.occupancy import OccupancyGrid, scan_view
-from lgr_mapper.score_map import ScoreMap, is_permutation, ranking_order, reciprocal_scores
+from lgr_mapper.score_map import ScoreMap, is_permutation, ranking_order
 
 log = logging.getLogger(__name__)
 

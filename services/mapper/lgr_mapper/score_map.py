@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from lgr_common.geometry import GridFrame
-from lgr_common.messages import RankRequest, RankResponse, reciprocal_rank
+from lgr_common.messages import RankRequest, RankResponse
 
 from lgr_mapper.config import Aggregation, Fusion
 
@@ -40,14 +40,6 @@ def ranking_order(request: RankRequest, response: RankResponse) -> list[int] | N
 
 def is_permutation(request: RankRequest, response: RankResponse) -> bool:
     return sorted(response.ranking) == sorted(c.id for c in request.candidates)
-
-
-def reciprocal_scores(order: list[int], k: float) -> list[float]:
-    """Score of each candidate (in candidate order) given the best-first `order`."""
-    scores = [0.0] * len(order)
-    for rank, i in enumerate(order, start=1):
-        scores[i] = reciprocal_rank(rank, k)
-    return scores
 
 
 class ScoreMap:

@@ -219,8 +219,8 @@ class EvaluationRanker:
                     ceiling.leads_into(f.cells, states, frame, label)))
             searched = ceiling.searched(floors, states, frame)
         holding = {i.room_id for i in truth.instances_of(task.spec.target_type)}
-        values = ceiling.room_values(ceiling.tuning_prior() if prior else ceiling.NO_PRIOR, task.spec.target_type,
-                                     room_types, searched, holding)
+        values = ceiling.room_values(ceiling.tuning_prior() if prior else None, task.spec.target_type, room_types,
+                                     searched, holding)
         rooms_of = ceiling.candidate_rooms(request, xz, frontiers, self.stack.mapper_config.sector_deg)
         response = bounds.respond(request, ceiling.ceiling_order(request, rooms_of, values),
                                   "room-ceiling" if prior else "room-searched",

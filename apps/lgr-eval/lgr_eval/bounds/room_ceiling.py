@@ -100,16 +100,6 @@ def room_prior(houses: Iterable) -> RoomPrior:
                      {o: n / total for o, n in overall.items()} if total else {}, tuple(ids))
 
 
-class _Uniform(RoomPrior):
-    def p(self, object_type: str, room_type: str) -> float:
-        return 1.0
-
-
-NO_PRIOR = _Uniform({}, {}, {}, ())
-"""Every room type equally likely to hold anything: the `room-searched` bound, which keeps the
-ceiling's perfect negative evidence (searched rooms without the target at 0) and nothing else."""
-
-
 @functools.lru_cache(maxsize=1)
 def tuning_prior() -> RoomPrior:
     """`RoomPrior` of every house of the tuning sets (`episodes/sets.TUNING_SETS`): the real and
@@ -195,10 +185,14 @@ def searched(floors: dict[str, tuple[np.ndarray, np.ndarray]], states: np.ndarra
     return out
 
 
-def room_values(prior: RoomPrior, target_type: str, room_types: dict[str, str], searched_rooms: set[str],
+def room_values(prior: RoomPrior | None, target_type: str, room_types: dict[str, str], searched_rooms: set[str],
                 holding: set[str]) -> dict[str, float]:
-    """{room id: its value}: P(target | its type), 0 for a searched room that holds no instance."""
-    return {room: 0.0 if room in searched_rooms and room not in holding else prior.p(target_type, room_type)
+    """{room id: its value}: P(target | its type), 0 for a searched room that holds no instance;
+    `prior` None (the `room-searched` bound): every other room 1, whatever its type."""
+    def value(room_type: str) -> float:
+        return 1.0 if prior is None else prior.p(target_type, room_type)
+
+    return {room: 0.0 if room in searched_rooms and room not in holding else value(room_type)
             for room, room_type in room_types.items()}
 
 

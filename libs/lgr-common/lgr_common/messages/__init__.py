@@ -49,6 +49,7 @@ from lgr_common.messages.ranking import (
     knowledge_distribution,
     rank_distribution,
     reciprocal_rank,
+    reciprocal_scores,
 )
 from lgr_common.messages.sensing import Intrinsics, PoseMessage, RobotPose, View, ViewsMessage
 
@@ -63,6 +64,7 @@ __all__ = [
     "knowledge_distribution",
     "rank_distribution",
     "reciprocal_rank",
+    "reciprocal_scores",
     "AbsenceReport", "FoundBy", "Qom", "QomQuery", "RecallQuery", "RecallResult", "RememberedObject", "RememberedView",
     "NavigateCommand", "NavigateResult",
     "Intrinsics", "PoseMessage", "RobotPose", "View", "ViewsMessage",

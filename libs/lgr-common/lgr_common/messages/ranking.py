@@ -95,12 +95,19 @@ class RankResponse(Model):
     request_id: str | None = None
 
 
-def rank_distribution(n: int, order: list[int] | tuple[int, ...], k: float = 0.0) -> list[float]:
-    """Reciprocal ranks 1/(k + r) of `n` candidates given best-first `order`, normalised to sum to
-    1 (in candidate order): the `knowledge` of a ranking that carries no magnitudes."""
-    scores = [0.0] * n
+def reciprocal_scores(order: list[int] | tuple[int, ...], k: float = 0.0) -> list[float]:
+    """The reciprocal rank 1/(k + r) of each candidate (in candidate order), given the best-first
+    `order`, a permutation of the candidate indices."""
+    scores = [0.0] * len(order)
     for rank, i in enumerate(order, start=1):
         scores[i] = reciprocal_rank(rank, k)
+    return scores
+
+
+def rank_distribution(n: int, order: list[int] | tuple[int, ...], k: float = 0.0) -> list[float]:
+    """`reciprocal_scores` of `n` candidates normalised to sum to 1: the `knowledge` of a ranking
+    that carries no magnitudes."""
+    scores = reciprocal_scores(order, k) if len(order) == n else [0.0] * n
     total = sum(scores)
     return [s / total for s in scores] if total > 0 else [1.0 / n] * n
 
