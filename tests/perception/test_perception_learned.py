@@ -12,7 +12,6 @@ import pytest
 import torch
 from lgr_eval.studies import perception_dataset
 from lgr_eval.studies.perception import average_precision
-from lgr_common.messages import HouseRef
 from lgr_common.geometry import angle_diff_deg
 from lgr_common.vocabulary import LABELS, TARGET_TYPES
 from lgr_perception import LearnedConfig, PerceptionConfig, build_detector
@@ -21,9 +20,9 @@ from lgr_perception.learned.inputs import CLASSES, SCALE, class_map, downsample_
 from lgr_perception.learned.instances import InstanceConfig, extract
 from lgr_perception.learned.model import Architecture, SegmentationNet, fold_batchnorm
 from lgr_perception.learned.training import Dataset, train
-from lgr_simulator.simulator import Simulator
 
 from tests.conftest import HOUSES
+from tests.perception.rendered_views import rendered_views
 
 HOUSE = HOUSES / "procthor_kitchen_living_mq8.json"  # a tuning house
 TINY = Architecture(widths=(4, 8, 8, 8), decoder_width=4)
@@ -45,13 +44,7 @@ def weights(dataset, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def views():
-    sim = Simulator(robot_id="learned-test")
-    try:
-        sim.load_house(HouseRef(house_id=HOUSE.stem, path=str(HOUSE)))
-        pose = sim.ground_truth.sample_poses(1, seed=2)[0]
-        yield sim.views_at(pose.x, pose.z, episode_id="learned", viewpoint=0)
-    finally:
-        sim.close()
+    return rendered_views(HOUSE, "learned-test", 2, "learned")
 
 
 def test_the_dataset_holds_views_masks_and_labels_at_the_networks_resolution(dataset):

@@ -22,6 +22,7 @@ from lgr_perception.nanodet.detector import (
 from lgr_simulator.simulator import Simulator
 
 from tests.conftest import HOUSES
+from tests.perception.rendered_views import rendered_views
 
 SIZE = (64, 96)  # network input (height, width): grids 8x12, 4x6, 2x3
 
@@ -151,14 +152,7 @@ def test_the_service_stops_at_start_up_on_broken_weights(tmp_path, mesh):
 
 @pytest.fixture(scope="module")
 def views():
-    house = HOUSES / "procthor_kitchen_living_mq8.json"
-    sim = Simulator(robot_id="nanodet-test")
-    try:
-        sim.load_house(HouseRef(house_id=house.stem, path=str(house)))
-        pose = sim.ground_truth.sample_poses(1, seed=2)[0]
-        yield sim.views_at(pose.x, pose.z, episode_id="nanodet", viewpoint=0)
-    finally:
-        sim.close()
+    return rendered_views(HOUSES / "procthor_kitchen_living_mq8.json", "nanodet-test", 2, "nanodet")
 
 
 @pytest.mark.slow

@@ -11,16 +11,15 @@ import numpy as np
 import pytest
 import torch
 from lgr_common import imaging
-from lgr_common.messages import HouseRef
 from lgr_eval.studies import perception_dataset
 from lgr_perception import LearnedConfig, PerceptionConfig
 from lgr_perception.learned.inputs import CLASS_INDEX
 from lgr_perception.nanodet.detector import OUTPUTS, NanoDetTunedDetector, load_session, network_input, shipped_weights
 from lgr_perception.nanodet.model import ONNX_CONVS, NanoDetG, load_onnx_weights, write_onnx
 from lgr_perception.nanodet.training import anchor_points, atss_assign, gfl_loss, train, view_boxes
-from lgr_simulator.simulator import Simulator
 
 from tests.conftest import HOUSES
+from tests.perception.rendered_views import rendered_views
 
 pytest.importorskip("onnx", reason="the perception [train] extra")
 HOUSE = HOUSES / "procthor_kitchen_living_mq8.json"  # a tuning house
@@ -28,13 +27,7 @@ HOUSE = HOUSES / "procthor_kitchen_living_mq8.json"  # a tuning house
 
 @pytest.fixture(scope="module")
 def images():
-    sim = Simulator(robot_id="nanodet-torch-test")
-    try:
-        sim.load_house(HouseRef(house_id=HOUSE.stem, path=str(HOUSE)))
-        pose = sim.ground_truth.sample_poses(1, seed=3)[0]
-        views = sim.views_at(pose.x, pose.z, episode_id="nanodet", viewpoint=0)
-    finally:
-        sim.close()
+    views = rendered_views(HOUSE, "nanodet-torch-test", 3, "nanodet")
     return network_input([imaging.decode_rgb(v.rgb) for v in views.views[:3]])
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import logging
 import sys
 import time
 
@@ -13,6 +14,7 @@ from lgr_common.service import serve
 from lgr_ros2_bridge import __version__
 
 NAME = "ros2-bridge"
+log = logging.getLogger(__name__)
 
 
 def main(argv: list[str] | None = None) -> int | None:
@@ -43,10 +45,12 @@ def find_main(argv: list[str]) -> int:
     from lgr_common import keys
     from lgr_common.bus import Bus
     from lgr_common.errors import LgrError, QueryTimeout
+    from lgr_common.logs import setup_logging
     from lgr_common.messages import NavigateCommand, NavigateResult
     from lgr_common.settings import LgrSettings
 
     settings = LgrSettings.load()
+    setup_logging("ros2-bridge-find", "WARNING")
     command = NavigateCommand(episode_id=f"ros2-{time.strftime('%Y%m%d-%H%M%S')}", target=args.target,
                               policy=args.policy, max_viewpoints=args.max_viewpoints,
                               max_distance_m=args.max_distance_m)
@@ -71,7 +75,8 @@ def find_main(argv: list[str]) -> int:
     try:
         result = asyncio.run(run())
     except LgrError as exc:
-        print(f"lgr ros2-bridge find: {exc.message}", file=sys.stderr)
+        log.error("lgr ros2-bridge find: %s", exc.message)
         return 2
-    print(result.model_dump_json(indent=2))
+    # The command's output, for a pipe (`| jq`): the search's result as JSON on stdout.
+    sys.stdout.write(result.model_dump_json(indent=2) + "\n")
     return 0 if result.stop_reason == "target_reached" else 1

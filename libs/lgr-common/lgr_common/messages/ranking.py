@@ -107,7 +107,7 @@ def reciprocal_scores(order: list[int] | tuple[int, ...], k: float = 0.0) -> lis
 def rank_distribution(n: int, order: list[int] | tuple[int, ...], k: float = 0.0) -> list[float]:
     """`reciprocal_scores` of `n` candidates normalised to sum to 1: the `knowledge` of a ranking
     that carries no magnitudes."""
-    scores = reciprocal_scores(order, k) if len(order) == n else [0.0] * n
+    scores = reciprocal_scores(order, k)
     total = sum(scores)
     return [s / total for s in scores] if total > 0 else [1.0 / n] * n
 
